@@ -1,0 +1,5 @@
+import sys
+
+from xnav.cli import main
+
+sys.exit(main())

@@ -1,0 +1,66 @@
+"""The ``xnav`` command line: one module per command, each with ``main(argv=None)``.
+
+``xnav`` with no arguments or ``--help`` lists the commands. Commands are imported only
+when run, so ``xnav --help`` is instant.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+
+from xnav import __version__
+
+# name -> (module, one-line description). Order is the order of the listing.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("xnav.cli.demo", "run the whole chain on an embedded default and print the result"),
+    "phase": ("xnav.cli.phase", "add a PULSE_PHASE column to an event file"),
+    "barycenter": ("xnav.cli.barycenter", "correct event times to the Solar System Barycentre (TDB)"),
+    "fold": ("xnav.cli.fold", "fold events with a pulsar ephemeris and print the statistics"),
+    "propagate": ("xnav.cli.propagate", "propagate an orbit with the high-fidelity force model"),
+    "fit-orbit": ("xnav.cli.fit_orbit", "fit an orbit to position fixes and predict it"),
+    "simulate": ("xnav.cli.simulate", "simulate an HXMT-like pulsar observation"),
+    "navigate": ("xnav.cli.navigate", "determine the orbit from pulsar photons (SEPO)"),
+    "crlb": ("xnav.cli.crlb", "Cramer-Rao bound of a navigation scenario"),
+    "campaign": ("xnav.cli.campaign", "Monte-Carlo campaign of simulated navigations"),
+}
+
+
+def _available() -> dict[str, tuple[str, str]]:
+    out = {}
+    for name, (mod, desc) in COMMANDS.items():
+        if importlib.util.find_spec(mod) is not None:
+            out[name] = (mod, desc)
+    return out
+
+
+def usage() -> str:
+    cmds = _available()
+    width = max(len(n) for n in cmds) if cmds else 10
+    lines = [f"xnav {__version__}: X-ray pulsar navigation", "",
+             "usage: xnav COMMAND [options]   (xnav COMMAND --help for its options)", "",
+             "commands:"]
+    lines += [f"  {n:<{width}}  {d}" for n, (_, d) in cmds.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    if argv[0] in ("-V", "--version"):
+        print(f"xnav {__version__}")
+        return 0
+    cmds = _available()
+    name = argv[0]
+    if name not in cmds:
+        print(f"xnav: error: unknown command {name!r}\n\n{usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(cmds[name][0])
+    return int(module.main(argv[1:]) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

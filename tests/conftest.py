@@ -1,0 +1,63 @@
+"""Shared test fixtures: the real reference data in ../shared/data, skipped when absent."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = (REPO / ".." / "shared" / "data").resolve()
+
+
+def shared_file(*parts: str) -> Path:
+    """Path of a file in ../shared/data, or skip the test saying what is missing."""
+    path = SHARED_DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"reference data {path} is absent (it lives in ../shared/data beside the repo)")
+    return path
+
+
+@pytest.fixture
+def rxte_events():
+    return shared_file("rxte_b1509", "B1509_RXTE_short.fits")
+
+
+@pytest.fixture
+def rxte_orbit():
+    return shared_file("rxte_b1509", "FPorbit_Day6223")
+
+
+@pytest.fixture
+def rxte_par():
+    return shared_file("rxte_b1509", "J1513-5908_PKS_alldata_white.par")
+
+
+@pytest.fixture
+def nicer_events():
+    return shared_file("nicer_sgr1830", "sgr1830kgfilt.evt")
+
+
+@pytest.fixture
+def nicer_orbit():
+    return shared_file("nicer_sgr1830", "sgr1830.orb")
+
+
+@pytest.fixture
+def nicer_par():
+    return shared_file("nicer_sgr1830", "sgr1830.par")
+
+
+@pytest.fixture
+def sp3_file():
+    return shared_file("sp3", "ssas3a20.b18358.e19003.DG_.sp3")
+
+
+@pytest.fixture
+def crab_monthly():
+    return shared_file("crab", "crab2.txt")
+
+
+@pytest.fixture
+def crab_par():
+    return shared_file("crab", "Crab_ephemeris_2017.par")
