@@ -1,0 +1,196 @@
+"""Keplerian/equinoctial elements <-> state, the Kepler solver and the analytic Jacobian."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from xnav.constants import GM_EARTH_M3_S2, R_EARTH_EQ_M
+from xnav.errors import XnavError
+from xnav.orbit.elements import (
+    PAPER_ELEMENTS_2017_09_05,
+    Elements,
+    elements_to_equinoctial_many,
+    elements_to_state,
+    elements_to_state_many,
+    equinoctial_to_elements_many,
+    equinoctial_to_state_many,
+    jacobian_elements_to_state,
+    jacobian_elements_to_state_many,
+    jacobian_state_to_elements,
+    solve_kepler,
+    state_to_elements,
+    state_to_elements_many,
+    state_to_equinoctial_many,
+)
+
+# float64 spacing: one ulp of |r| is 0.9 nm at 7000 km and 7.5 nm at GEO, so a round
+# trip through ~20 rounded operations (angles reduced to [0, 2 pi), Kepler's equation,
+# two rotations) cannot close to 1e-9 m at these radii. The tolerance is 1e-14 |r|
+# (~45 ulp: 0.07 um at LEO, 0.4 um at GEO), i.e. float64 noise, far below any physics.
+REL_ROUNDTRIP = 1e-14
+
+perigee_margin = R_EARTH_EQ_M + 100e3
+
+
+@st.composite
+def orbits(draw):
+    """LEO to GEO, e in [0, 0.9), perigee above 100 km, all angles."""
+    a = draw(st.floats(6_600e3, 42_500e3))
+    emax = min(0.9, 1.0 - perigee_margin / a)
+    e = draw(st.floats(0.0, max(emax, 0.0), exclude_max=True)) if emax > 0 else 0.0
+    inc = draw(st.floats(0.0, np.pi))
+    raan, argp, M = (draw(st.floats(-10.0, 10.0)) for _ in range(3))
+    return np.array([a, e, inc, raan, argp, M])
+
+
+def test_paper_elements_are_the_papers_numbers():
+    a, e, i, raan, argp, M = PAPER_ELEMENTS_2017_09_05.to_km_deg()
+    assert (a, e) == pytest.approx((6922.8781, 0.00181017), rel=1e-15)
+    assert (i, raan, argp, M) == pytest.approx((42.9715, 207.0229, 116.9049, 22.5215), rel=1e-14)
+    r, v = elements_to_state(PAPER_ELEMENTS_2017_09_05)
+    # vis-viva: independent check of the speed at this radius
+    rn = np.linalg.norm(r)
+    assert np.dot(v, v) == pytest.approx(GM_EARTH_M3_S2 * (2 / rn - 1 / 6922.8781e3), rel=1e-13)
+    # the angular momentum is tilted by i and its node is at raan
+    h = np.cross(r, v)
+    assert np.degrees(np.arccos(h[2] / np.linalg.norm(h))) == pytest.approx(42.9715, abs=1e-10)
+    assert np.degrees(np.arctan2(h[0], -h[1])) % 360 == pytest.approx(207.0229, abs=1e-10)
+
+
+@settings(max_examples=300, deadline=None)
+@given(orbits())
+def test_round_trip_state(el):
+    r, v = elements_to_state_many(el[None])
+    el2 = state_to_elements_many(r, v)
+    r2, v2 = elements_to_state_many(el2)
+    assert np.linalg.norm(r2 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
+    assert np.linalg.norm(v2 - v) <= REL_ROUNDTRIP * np.linalg.norm(v)
+    # the well-defined elements come back (a to float noise, e absolute)
+    assert el2[0, 0] == pytest.approx(el[0], rel=1e-12)
+    assert el2[0, 1] == pytest.approx(el[1], abs=1e-12)
+
+
+@settings(max_examples=150, deadline=None)
+@given(orbits())
+def test_round_trip_equinoctial(el):
+    r, v = elements_to_state_many(el[None])
+    q = state_to_equinoctial_many(r, v)
+    r2, v2 = equinoctial_to_state_many(q)
+    assert np.linalg.norm(r2 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
+    assert np.linalg.norm(v2 - v) <= REL_ROUNDTRIP * np.linalg.norm(v)
+    if el[2] < np.pi - 1e-3:  # equinoctial elements are singular at i = 180 deg
+        q2 = elements_to_equinoctial_many(el[None])
+        r3, _ = equinoctial_to_state_many(q2)
+        assert np.linalg.norm(r3 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
+        r4, _ = elements_to_state_many(equinoctial_to_elements_many(q2))
+        assert np.linalg.norm(r4 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
+
+
+def test_circular_and_equatorial_states_round_trip():
+    # e = 0 and i = 0 exactly: the Keplerian angles are conventions, the state is exact
+    for el in ([7000e3, 0.0, 0.0, 1.0, 2.0, 3.0], [7000e3, 0.0, 0.5, 1.0, 2.0, 3.0],
+               [7000e3, 0.01, 0.0, 1.0, 2.0, 3.0]):
+        r, v = elements_to_state_many(np.array([el]))
+        r2, v2 = elements_to_state_many(state_to_elements_many(r, v))
+        assert np.linalg.norm(r2 - r) <= REL_ROUNDTRIP * 7000e3
+        q = state_to_equinoctial_many(r, v)
+        r3, v3 = equinoctial_to_state_many(q)
+        assert np.linalg.norm(r3 - r) <= REL_ROUNDTRIP * 7000e3
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(0.0, 0.999999), st.floats(-50.0, 50.0))
+def test_kepler_solver_residual(e, M):
+    E = solve_kepler(np.array([M]), e)[0]
+    # residual of Kepler's equation at the float64 floor of |M| (a few ulp)
+    assert abs(E - e * np.sin(E) - M) <= 8 * np.spacing(max(abs(M), np.pi))
+
+
+def test_kepler_solver_hard_cases():
+    e = np.full(7, 0.999999)
+    M = np.array([0.0, 1e-12, -1e-12, 1e-6, np.pi, -np.pi, 3.14159])
+    E = solve_kepler(M, e)
+    assert np.all(np.abs(E - e * np.sin(E) - M) <= 8 * np.spacing(np.pi))
+    with pytest.raises(XnavError, match="0 <= e < 1"):
+        solve_kepler(np.array([1.0]), 1.0)
+
+
+def test_jacobian_against_central_differences():
+    rng = np.random.default_rng(3)
+    els = [PAPER_ELEMENTS_2017_09_05.as_array(), np.array([26_560e3, 0.7, 1.1, 4.0, 5.0, 0.3]),
+           np.array([42_164e3, 0.1, 0.05, 0.7, 2.0, 6.0])]
+    for _ in range(5):
+        els.append(np.array([rng.uniform(6.8e6, 4.2e7), rng.uniform(0.001, 0.1),
+                             rng.uniform(0.1, 3.0), *rng.uniform(0, 2 * np.pi, 3)]))
+    for x in els:
+        J = jacobian_elements_to_state(x)
+        # steps: 1 m in a, 1e-6 in e and the angles. Truncation ~ h^2 f'''/6 (1e-12 rel);
+        # rounding ~ eps |r| / h ~ 1e-9 m/m: the tolerance 1e-7 of the column norm
+        steps = [1.0, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6]
+        for j, h in enumerate(steps):
+            d = np.zeros(6)
+            d[j] = h
+            rp, vp = elements_to_state(x + d)
+            rm, vm = elements_to_state(x - d)
+            col = np.concatenate([(rp - rm), (vp - vm)]) / (2 * h)
+            scale_r = np.linalg.norm(J[:3, j]) + 1e-300
+            scale_v = np.linalg.norm(J[3:, j]) + 1e-300
+            assert np.linalg.norm(col[:3] - J[:3, j]) <= 1e-7 * scale_r, (x, j)
+            assert np.linalg.norm(col[3:] - J[3:, j]) <= 1e-7 * scale_v, (x, j)
+        Jinv = jacobian_state_to_elements(x)
+        # identity in scaled units (a in units of a): the condition number is ~1/e, so
+        # 1e-10 leaves room for e = 0.0018 (the paper's orbit gives 2e-13)
+        D = np.diag([x[0], 1, 1, 1, 1, 1])
+        assert np.abs(np.linalg.inv(D) @ Jinv @ J @ D - np.eye(6)).max() < 1e-10
+
+
+def test_vectorised_equals_scalar():
+    rng = np.random.default_rng(7)
+    el = np.column_stack([rng.uniform(6.8e6, 4e7, 50), rng.uniform(0, 0.5, 50),
+                          rng.uniform(0, np.pi, 50), rng.uniform(0, 6.28, (50, 3))])
+    r, v = elements_to_state_many(el)
+    J = jacobian_elements_to_state_many(el)
+    for k in (0, 17, 49):
+        rk, vk = elements_to_state(Elements.from_array(el[k]))
+        assert np.array_equal(rk, r[k]) and np.array_equal(vk, v[k])
+        assert np.array_equal(jacobian_elements_to_state(el[k]), J[k])
+    out = state_to_elements_many(r, v)
+    assert out.shape == (50, 6)
+    assert state_to_elements(r[3], v[3]).a == pytest.approx(el[3, 0], rel=1e-12)
+
+
+def test_km_deg_round_trip():
+    el = Elements.from_km_deg(7000.0, 0.01, 98.0, 10.0, 20.0, 30.0)
+    assert el.to_km_deg() == pytest.approx((7000.0, 0.01, 98.0, 10.0, 20.0, 30.0), rel=1e-15)
+    assert np.array_equal(Elements.from_array(el.as_array()).as_array(), el.as_array())
+
+
+@pytest.mark.parametrize("bad, match", [
+    ((7000e3, 1.0, 0.1, 0, 0, 0), "eccentricity"),
+    ((7000e3, -0.1, 0.1, 0, 0, 0), "eccentricity"),
+    ((600e3, 0.0, 0.1, 0, 0, 0), "below the Earth's surface"),
+    ((7000e3, 0.0, np.nan, 0, 0, 0), "NaN"),
+    ((7000e3, 0.0, 4.0, 0, 0, 0), "inclination"),
+])
+def test_invalid_elements_refused(bad, match):
+    with pytest.raises(XnavError, match=match):
+        Elements(*bad)
+    with pytest.raises(XnavError, match=match):
+        elements_to_state_many(np.array([bad]))
+
+
+def test_invalid_states_refused():
+    r = np.array([7000e3, 0, 0])
+    with pytest.raises(XnavError, match="parallel"):
+        state_to_elements(r, np.array([100.0, 0, 0]))
+    with pytest.raises(XnavError, match="escape"):
+        state_to_elements(r, np.array([0, 11_000.0, 0]))
+    with pytest.raises(XnavError, match="NaN"):
+        state_to_elements(r, np.array([0, np.nan, 0]))
+    with pytest.raises(XnavError, match="below the Earth"):
+        state_to_elements(np.array([3000e3, 0, 0]), np.array([0, 5000.0, 0]))
+    with pytest.raises(XnavError, match="singular"):
+        jacobian_state_to_elements(np.array([7000e3, 0.0, 0.5, 0, 0, 0]))
