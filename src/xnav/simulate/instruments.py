@@ -1,0 +1,249 @@
+"""Instrument presets (Insight-HXMT LE, ME, HE) and user-defined instruments from TOML.
+
+An :class:`Instrument` says how many pulsed and unpulsed counts a detector records
+from the target per second of good time, which detector ids and PI channels the events
+carry, and how much of the geometric good time survives the instrument's screening.
+
+Where the numbers come from (all are estimates unless the paper states them):
+
+* LE: 130 counts/s pulsed, 1200 counts/s unpulsed ("background": instrument background
+  plus the Crab nebula), the paper's appendix ("as obtained from the LE data").
+* ME and HE: the paper gives no rates. They are derived from its Table 4 and Section 3:
+  SEPO's error scales as ``1 / sqrt(Q)`` with ``Q = S^2 T / (S + B)`` (the chi-square
+  signal of a folded profile: pulsed rate S, unpulsed rate B, exposure T). With the
+  LE figures (S 130, B 1200, T 120 ks), the semi-major-axis errors 11.75 m (LE),
+  16.44 m (ME), 7.58 m (HE) and the exposures 190 ks (ME), 180 ks (HE), and assumed
+  unpulsed rates B_ME = 250 counts/s and B_HE = 1000 counts/s (order of magnitude of
+  the in-orbit backgrounds plus the Crab nebula in 10-35 keV and 27-250 keV reported
+  by the Insight-HXMT calibration papers, Li et al. 2020, J. High Energy Astrophys. 27;
+  not measured here), ``S`` solves ``S^2 / (S + B) = Q / T``: 34.1 counts/s (ME) and
+  153.2 counts/s (HE). :func:`pulsed_rate_from_error_ratio` reproduces them.
+* Energy bands, detector ids and PI channels follow the instruments' layout
+  (Zhang et al. 2020, Sci. China 63, 249502): LE 96 CCDs, 1536 PI channels; ME 1728
+  Si-PIN pixels, 1024 channels; HE 18 NaI/CsI detectors, 256 channels. The PI->energy
+  gains are linear approximations, used only to give each event a plausible PI; no
+  timing result depends on them.
+* ``screening_factor``: the fraction of the geometric good time (occultation, elevation,
+  SAA) that the instrument keeps after the extra screening the paper applied by hand
+  (cut-off rigidity, high-background and bright-Earth intervals). Set so that the
+  default scenario's exposures are near the paper's 120 / 190 / 180 ks (see
+  ``xnav.simulate.geometry`` for the geometric exposure it multiplies).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from xnav.errors import XnavError
+
+# The geometric good time of the default scenario (2017-08-31T10:00 - 2017-09-05T08:00
+# UTC, Crab, elevation >= 12 deg, Fermi-LAT SAA polygon): measured with
+# xnav.simulate.geometry.good_time_intervals (see tests/validation/test_sim_geometry.py),
+# 232.2 ks. The screening factors bring it to the paper's exposures.
+DEFAULT_GEOMETRIC_EXPOSURE_S = 232.2e3
+
+
+@dataclass(frozen=True)
+class Instrument:
+    """A detector's count rates, event columns and screening.
+
+    Rates are counts per second of good time, summed over ``det_ids``.
+    """
+
+    name: str
+    pulsed_rate_cps: float
+    background_rate_cps: float
+    band_kev: tuple[float, float]
+    det_ids: tuple[int, ...]
+    pi_range: tuple[int, int]
+    pi_gain_kev: tuple[float, float]  # E = offset + slope * PI
+    photon_index: float = 2.1  # Crab's power law (Kirsch et al. 2005), pulsed and unpulsed
+    screening_factor: float = 1.0
+    elevation_min_deg: float = 12.0
+    telescope: str = "HXMT"
+    source: str = ""
+
+    def __post_init__(self):
+        for fld in ("pulsed_rate_cps", "background_rate_cps"):
+            v = getattr(self, fld)
+            if not (math.isfinite(v) and v >= 0):
+                raise XnavError(f"instrument {self.name}: {fld} must be >= 0 counts/s, got {v}")
+        if not (0 < self.screening_factor <= 1):
+            raise XnavError(f"instrument {self.name}: screening_factor must be in (0, 1], "
+                            f"got {self.screening_factor}")
+        lo, hi = self.pi_range
+        if not (0 <= lo <= hi):
+            raise XnavError(f"instrument {self.name}: pi_range must be [lo, hi] with 0 <= lo <= hi")
+        if len(self.det_ids) == 0:
+            raise XnavError(f"instrument {self.name}: det_ids is empty")
+        if self.band_kev[0] >= self.band_kev[1] or self.band_kev[0] <= 0:
+            raise XnavError(f"instrument {self.name}: band_kev must be [lo, hi] keV with 0 < lo < hi")
+
+    def describe(self) -> dict:
+        d = asdict(self)
+        d["det_ids"] = list(self.det_ids)
+        return d
+
+    def energy_to_pi(self, e_kev: np.ndarray) -> np.ndarray:
+        off, slope = self.pi_gain_kev
+        pi = np.floor((np.asarray(e_kev) - off) / slope).astype(np.int32)
+        return np.clip(pi, self.pi_range[0], self.pi_range[1])
+
+    def sample_pi(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """PI channels of ``n`` photons from a power law of ``photon_index`` in the band."""
+        lo, hi = self.band_kev
+        g = 1.0 - self.photon_index
+        u = rng.random(n)
+        if abs(g) < 1e-12:
+            e = lo * (hi / lo) ** u
+        else:
+            e = (lo**g + u * (hi**g - lo**g)) ** (1.0 / g)
+        return self.energy_to_pi(e)
+
+    def sample_det_id(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        ids = np.asarray(self.det_ids, dtype=np.int16)
+        return ids[rng.integers(0, ids.size, n)]
+
+
+def pulsed_rate_from_error_ratio(error_ratio: float, exposure_s: float, background_cps: float,
+                                 ref_pulsed=130.0, ref_background=1200.0,
+                                 ref_exposure=120e3) -> float:
+    """Pulsed rate S with ``S^2 T / (S + B)`` = (reference Q) / error_ratio^2.
+
+    ``error_ratio`` is this instrument's SEPO error over the reference's (LE by default).
+    """
+    q_ref = ref_pulsed**2 * ref_exposure / (ref_pulsed + ref_background)
+    c = q_ref / error_ratio**2 / exposure_s
+    return c / 2 + math.sqrt(c * c / 4 + c * background_cps)
+
+
+# HXMT LE small-FoV CCDs (the default selection of HXMTDAS lepical), 0..95 overall.
+_LE_SMALL_FOV = (0, 2, 3, 4, 6, 7, 8, 9, 10, 12, 14, 20, 22, 23, 24, 25, 26, 28, 29, 30, 32, 34,
+                 35, 36, 38, 39, 40, 41, 42, 44, 46, 52, 54, 55, 56, 57, 58, 60, 61, 62, 64, 66,
+                 67, 68, 70, 71, 72, 73, 74, 76, 78, 84, 86, 87, 88, 89, 90, 92, 93, 94)
+
+
+def _presets() -> dict[str, Instrument]:
+    geo = DEFAULT_GEOMETRIC_EXPOSURE_S
+    return {
+        "LE": Instrument(
+            name="LE", pulsed_rate_cps=130.0, background_rate_cps=1200.0,
+            band_kev=(1.0, 10.0), det_ids=_LE_SMALL_FOV, pi_range=(0, 1535),
+            pi_gain_kev=(0.1, 13.0 / 1536), screening_factor=min(1.0, 120e3 / geo),
+            source="rates: the paper's appendix (130 pulsed, 1200 background counts/s)"),
+        "ME": Instrument(
+            name="ME", pulsed_rate_cps=round(pulsed_rate_from_error_ratio(
+                16.44 / 11.75, 190e3, 250.0), 1),
+            background_rate_cps=250.0, band_kev=(10.0, 35.0), det_ids=tuple(range(1728)),
+            pi_range=(0, 1023), pi_gain_kev=(3.0, 60.0 / 1024),
+            screening_factor=min(1.0, 190e3 / geo),
+            source="pulsed rate from the paper's Table 4 error ratio ME/LE and 190 ks; "
+                   "unpulsed 250 counts/s assumed (estimate)"),
+        "HE": Instrument(
+            name="HE", pulsed_rate_cps=round(pulsed_rate_from_error_ratio(
+                7.58 / 11.75, 180e3, 1000.0), 1),
+            background_rate_cps=1000.0, band_kev=(27.0, 250.0), det_ids=tuple(range(18)),
+            pi_range=(0, 255), pi_gain_kev=(15.0, 370.0 / 256),
+            screening_factor=min(1.0, 180e3 / geo),
+            source="pulsed rate from the paper's Table 4 error ratio HE/LE and 180 ks; "
+                   "unpulsed 1000 counts/s assumed (estimate)"),
+    }
+
+
+PRESET_NAMES = ("LE", "ME", "HE")
+
+
+def get_instrument(name: str, **overrides) -> Instrument:
+    """A preset by name (LE, ME, HE), with fields overridden by keyword."""
+    presets = _presets()
+    key = name.strip().upper()
+    if key not in presets:
+        raise XnavError(f"unknown instrument {name!r}: choose LE, ME or HE, or define one in "
+                        "a TOML file ([instrument.NAME] with pulsed_rate_cps, ...)")
+    inst = presets[key]
+    if overrides:
+        inst = _replace(inst, overrides, f"instrument {key}")
+    return inst
+
+
+_FIELDS = {f.name for f in Instrument.__dataclass_fields__.values()}
+
+
+def _replace(inst: Instrument, values: dict, where: str) -> Instrument:
+    unknown = set(values) - _FIELDS
+    if unknown:
+        raise XnavError(f"{where}: unknown field(s) {', '.join(sorted(unknown))}; "
+                        f"known: {', '.join(sorted(_FIELDS))}")
+    d = inst.describe()
+    d.update(values)
+    return instrument_from_dict(d, where)
+
+
+def instrument_from_dict(d: dict, where: str) -> Instrument:
+    """Build an Instrument from plain values (TOML table or truth.json)."""
+    d = dict(d)
+    unknown = set(d) - _FIELDS
+    if unknown:
+        raise XnavError(f"{where}: unknown field(s) {', '.join(sorted(unknown))}; "
+                        f"known: {', '.join(sorted(_FIELDS))}")
+    if "base" in d:
+        d.pop("base")
+    required = ("name", "pulsed_rate_cps", "background_rate_cps", "band_kev", "det_ids",
+                "pi_range", "pi_gain_kev")
+    missing = [k for k in required if k not in d]
+    if missing:
+        raise XnavError(f"{where}: missing field(s) {', '.join(missing)}")
+    try:
+        det = d["det_ids"]
+        if isinstance(det, dict):  # {first = 0, last = 17}
+            det = range(int(det["first"]), int(det["last"]) + 1)
+        d["det_ids"] = tuple(int(x) for x in det)
+        for k in ("band_kev", "pi_gain_kev"):
+            d[k] = tuple(float(x) for x in d[k])
+        d["pi_range"] = tuple(int(x) for x in d["pi_range"])
+        for k in ("pulsed_rate_cps", "background_rate_cps", "photon_index",
+                  "screening_factor", "elevation_min_deg"):
+            if k in d:
+                d[k] = float(d[k])
+    except (TypeError, ValueError, KeyError) as exc:
+        raise XnavError(f"{where}: bad value ({exc}); see the Instrument fields "
+                        "(rates in counts/s, band_kev = [lo, hi], det_ids = [..])") from None
+    return Instrument(**d)
+
+
+def instruments_from_toml(path: str | Path) -> dict[str, Instrument]:
+    """User instruments from ``[instrument.NAME]`` tables of a TOML file.
+
+    A table may start from a preset with ``base = "LE"`` and override some fields.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise XnavError(f"{path}: instrument file not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise XnavError(f"{path}: not valid TOML ({exc})") from None
+    return instruments_from_tables(data.get("instrument", {}), str(path))
+
+
+def instruments_from_tables(tables: dict, where: str) -> dict[str, Instrument]:
+    out = {}
+    if not isinstance(tables, dict):
+        raise XnavError(f"{where}: [instrument] must be a table of [instrument.NAME] tables")
+    for name, tab in tables.items():
+        if not isinstance(tab, dict):
+            raise XnavError(f"{where}: instrument.{name} must be a table")
+        tab = dict(tab)
+        tab.setdefault("name", name)
+        base = tab.pop("base", None)
+        w = f"{where}: [instrument.{name}]"
+        if base is not None:
+            out[name] = _replace(get_instrument(str(base)), tab, w)
+        else:
+            out[name] = instrument_from_dict(tab, w)
+    return out

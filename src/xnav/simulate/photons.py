@@ -1,0 +1,278 @@
+"""Photon generation: background and pulsed events in spacecraft TT, chunk by chunk.
+
+**Background** (everything unpulsed: instrument background and the nebula) is a
+homogeneous Poisson process in spacecraft time inside the GTIs.
+
+**Pulsed photons** follow the template in spin phase *at the barycentre*. For each
+chunk of good time ``[a, b)`` (default <= 100 s) the composite phase
+``Phi(t_sc) = phase(t_tdb(t_sc)) - F * delta_red(t_tdb)`` is evaluated exactly at 16
+Chebyshev nodes (``t_tdb(t_sc)``: the timing chain's exact barycentric correction with
+the true orbit; ``phase``: the timing model, in double-double) and represented by its
+Chebyshev series, which is checked at 16 other points against the exact chain (the
+chunk fails loudly if it is off by more than ``fit_tolerance_s``, default 0.1 ns: float64 rounding of TDB seconds near 4e5 s is already 29 ps).
+Photons are drawn in phase: the number of cycles in the chunk times ``S / F`` counts
+per cycle (the rate ``S`` is per barycentric second, so the spacecraft sees it Doppler
+modulated, as it should), integer cycles uniform and fractions from the template,
+keeping those inside ``[Phi(a), Phi(b))`` -- an exact sample of a Poisson process with
+the periodic intensity. Each photon's spacecraft time solves ``Phi(t_sc) = phi`` by
+Newton's method on the series (converged to < 1e-12 cycles, capped at 8 iterations,
+failing loudly). This *is* the inverse of the barycentric correction, with the
+remaining error the series fit (checked, ps) and float64 rounding of ``t_sc``
+(~0.03 ns at 4e5 s). The exact chain is evaluated on ~32 points per chunk only,
+which is what makes 1.6e7 pulsed photons cheap.
+
+**Noise** (optional): red timing noise is a random delay of the pulse (a Gaussian
+process with a power-law spectrum, generated once for the span, cubic-spline smooth),
+put into the phase before the fit, so the photons' phases follow the noisy pulsar;
+white noise is an independent Gaussian jitter of each pulsed photon's time (kept inside
+its chunk); the spacecraft clock's offset, drift and drift rate map every recorded
+time (events and GTI bounds) from true TT to clock time.
+
+**Randomness**: one ``numpy.random.Generator`` passed in; red noise is drawn from it,
+then one child generator per chunk (``Generator.spawn``), so the result does not depend
+on streaming, chunk order or threads.
+
+PI and DET_ID are drawn independently of the time (the same power-law spectrum for
+pulsed and unpulsed photons, detectors uniform), after the merged times are sorted.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.polynomial import chebyshev as C
+
+from xnav.errors import XnavError
+
+NODES = 16
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Timing noise and clock errors (SI: s, s/s, s/s^2)."""
+
+    white_rms_s: float = 0.0
+    red_rms_s: float = 0.0
+    red_spectral_index: float = -4.0  # power spectral density of the delay ~ f^index
+    red_grid_s: float = 600.0
+    clock_offset_s: float = 0.0
+    clock_drift: float = 0.0
+    clock_drift_rate_s_2: float = 0.0
+    clock_epoch_tt_s: float = 0.0  # seconds since mjdref where the clock error is the offset
+
+    def describe(self) -> dict:
+        return asdict(self)
+
+    def clock(self, t: np.ndarray) -> np.ndarray:
+        """Recorded (clock) time of true TT ``t``."""
+        if not (self.clock_offset_s or self.clock_drift or self.clock_drift_rate_s_2):
+            return t
+        dt = t - self.clock_epoch_tt_s
+        return t + (self.clock_offset_s + self.clock_drift * dt
+                    + 0.5 * self.clock_drift_rate_s_2 * dt * dt)
+
+
+class RedNoise:
+    """A red-noise delay delta(t) (s) on a grid, cubic-spline interpolated.
+
+    Fourier synthesis: amplitudes ~ sqrt(f^index) on the frequencies k / T_span, random
+    phases and Gaussian amplitudes from ``rng``, scaled so the sample rms is ``rms``.
+    """
+
+    def __init__(self, rng, t0: float, t1: float, rms: float, index: float, step: float):
+        from scipy.interpolate import CubicSpline
+
+        n = max(int(np.ceil((t1 - t0) / step)) + 1, 8)
+        tg = np.linspace(t0 - step, t1 + step, n + 2)
+        nf = tg.size // 2
+        f = np.arange(1, nf + 1) / (tg[-1] - tg[0])
+        amp = f ** (index / 2.0)
+        coef = amp * (rng.standard_normal(nf) + 1j * rng.standard_normal(nf))
+        x = (coef[None, :] * np.exp(2j * np.pi * f[None, :] * (tg - tg[0])[:, None])).real.sum(1)
+        x -= x.mean()
+        s = np.std(x)
+        self.delay_grid = x * (rms / s if s > 0 else 0.0)
+        self.t_grid = tg
+        self._spline = CubicSpline(tg, self.delay_grid)
+
+    def __call__(self, t):
+        return self._spline(t)
+
+
+def chunk_intervals(gti: np.ndarray, chunk_s: float) -> np.ndarray:
+    """Split each GTI into equal pieces no longer than ``chunk_s``: (K, 2) TT s."""
+    out = []
+    for a, b in np.asarray(gti, dtype=np.float64).reshape(-1, 2):
+        n = max(int(np.ceil((b - a) / chunk_s)), 1)
+        edges = np.linspace(a, b, n + 1)
+        out.append(np.stack([edges[:-1], edges[1:]], axis=1))
+    return np.concatenate(out) if out else np.zeros((0, 2))
+
+
+def _cheb_nodes(m: int) -> np.ndarray:
+    return np.cos(np.pi * (np.arange(m) + 0.5) / m)
+
+
+class PhaseChain:
+    """Chebyshev series of the barycentric spin phase against spacecraft TT, per chunk.
+
+    ``to_tdb(t_tt) -> t_tdb`` is the exact barycentric correction (TT s -> TDB s since
+    ``mjdref``, true orbit); ``model`` the :class:`~xnav.timing.pulsar.TimingModel`.
+    """
+
+    def __init__(self, to_tdb, model, mjdref: int, red: RedNoise | None = None,
+                 fit_tolerance_s: float = 1e-10):
+        self.to_tdb = to_tdb
+        self.model = model
+        self.mjdref = int(mjdref)
+        self.red = red
+        self.tol = fit_tolerance_s
+
+    def _phase(self, t_sc: np.ndarray, ref_n: np.ndarray | None):
+        t_tdb = self.to_tdb(t_sc.ravel()).reshape(t_sc.shape)
+        n, frac = self.model.phase(self.mjdref, t_tdb)
+        if self.red is not None:
+            frac = frac - self.model.f0 * self.red(t_tdb)
+        if ref_n is None:
+            ref_n = n[:, :1]
+        return (n - ref_n) + frac, ref_n, t_tdb
+
+    def fit(self, chunks: np.ndarray):
+        """Coefficients (K, NODES), integer phase offsets (K,), and barycentric frequency (K,)."""
+        a, b = chunks[:, 0:1], chunks[:, 1:2]
+        mid, half = 0.5 * (a + b), 0.5 * (b - a)
+        x = _cheb_nodes(NODES)[None, :]
+        vals, ref_n, t_tdb = self._phase(mid + half * x, None)
+        # discrete Chebyshev transform at the first-kind nodes
+        k = np.arange(NODES)[:, None]
+        tmat = np.cos(k * np.arccos(_cheb_nodes(NODES))[None, :])  # (k, j)
+        coef = (2.0 / NODES) * vals @ tmat.T
+        coef[:, 0] *= 0.5
+        # check at the interval ends and the midpoints between nodes
+        xc = np.concatenate([[-1.0, 1.0], 0.5 * (_cheb_nodes(NODES)[1:] + _cheb_nodes(NODES)[:-1])])
+        exact, _, _ = self._phase(mid + half * xc[None, :], ref_n)
+        approx = C.chebval(xc, coef.T).reshape(exact.shape) if coef.shape[0] else exact
+        err_cycles = np.max(np.abs(approx - exact)) if exact.size else 0.0
+        f_bary = self.model.frequency(self.mjdref, t_tdb[:, NODES // 2])
+        if err_cycles / self.model.f0 > self.tol:
+            raise RuntimeError(
+                f"the phase series of a chunk is off by {err_cycles / self.model.f0 * 1e12:.1f} ps "
+                f"(> {self.tol * 1e12:.1f} ps): use shorter chunks")
+        self.max_fit_error_s = float(err_cycles / self.model.f0)
+        return coef, ref_n[:, 0], f_bary
+
+
+def _solve_times(phi, coef, a, b):
+    """t in [a, b) with Phi(t) = phi for the chunk's series (Newton, capped)."""
+    mid, half = 0.5 * (a + b), 0.5 * (b - a)
+    dcoef = C.chebder(coef)
+    pa, pb = C.chebval(-1.0, coef), C.chebval(1.0, coef)
+    x = -1.0 + 2.0 * (phi - pa) / (pb - pa)
+    for _ in range(8):
+        dx = (C.chebval(x, coef) - phi) / C.chebval(x, dcoef)
+        x = x - dx
+        if np.all(np.abs(dx) < 1e-15):
+            break
+    else:
+        resid = np.max(np.abs(C.chebval(x, coef) - phi))
+        if resid > 1e-10:
+            raise RuntimeError(f"spacecraft-time inversion did not converge ({resid:.2e} cycles)")
+    t = mid + half * x
+    return np.clip(t, a, np.nextafter(b, a))
+
+
+def simulate_chunk(rng: np.random.Generator, a: float, b: float, coef: np.ndarray,
+                   f_bary: float, instrument, template, noise: NoiseModel,
+                   keep_phase: bool = False) -> dict:
+    """Events of one chunk of good time [a, b): TIME (true TT, sorted), PI, DET_ID.
+
+    With ``keep_phase`` the pulsed photons' intended phases (integer-relative + fraction,
+    and the times before clock mapping) are returned too, for tests.
+    """
+    n_bg = rng.poisson(instrument.background_rate_cps * (b - a))
+    t_bg = a + (b - a) * rng.random(n_bg)
+    pa, pb = C.chebval(-1.0, coef), C.chebval(1.0, coef)
+    k0, k1 = int(np.floor(pa)), int(np.ceil(pb))
+    n_pu = rng.poisson(instrument.pulsed_rate_cps / f_bary * (k1 - k0))
+    cyc = rng.integers(k0, k1, n_pu).astype(np.float64)
+    frac = template.sample(rng, n_pu)
+    phi = cyc + frac
+    keep = (phi >= pa) & (phi < pb)
+    phi = phi[keep]
+    t_pu = _solve_times(phi, coef, a, b)
+    if noise.white_rms_s > 0:
+        t_pu = np.clip(t_pu + noise.white_rms_s * rng.standard_normal(t_pu.size),
+                       a, np.nextafter(b, a))
+    out = {}
+    if keep_phase:
+        out["pulsed_time"] = t_pu.copy()
+        out["pulsed_phase"] = phi
+    t = np.concatenate([t_bg, t_pu])
+    t.sort(kind="stable")
+    n = t.size
+    out["TIME"] = noise.clock(t)
+    out["PI"] = instrument.sample_pi(rng, n).astype(np.int16)
+    out["DET_ID"] = instrument.sample_det_id(rng, n)
+    out["n_pulsed"] = int(t_pu.size)
+    out["n_background"] = int(n_bg)
+    return out
+
+
+@dataclass
+class PhotonStream:
+    """Everything needed to generate one instrument's events, chunk by chunk."""
+
+    mjdref: int
+    gti: np.ndarray  # true TT
+    instrument: object
+    template: object
+    chain: PhaseChain
+    noise: NoiseModel
+    chunk_s: float = 100.0
+
+    def __post_init__(self):
+        self.chunks = chunk_intervals(self.gti, self.chunk_s)
+
+    def expected_counts(self) -> float:
+        inst = self.instrument
+        return float(np.sum(self.chunks[:, 1] - self.chunks[:, 0])) * (
+            inst.pulsed_rate_cps + inst.background_rate_cps)
+
+    def generate(self, rng: np.random.Generator, threads: int = 2, batch: int = 64,
+                 keep_phase: bool = False, progress=None):
+        """Yield the chunks' event dicts in time order (bounded memory: ~2*batch chunks)."""
+        children = rng.spawn(len(self.chunks))
+        with cf.ThreadPoolExecutor(max_workers=max(threads, 1)) as pool:
+            pending = []
+            for s in range(0, len(self.chunks), batch):
+                sel = self.chunks[s:s + batch]
+                coef, _, f_bary = self.chain.fit(sel)
+                futs = [pool.submit(simulate_chunk, children[s + j], sel[j, 0], sel[j, 1],
+                                    coef[j], float(f_bary[j]), self.instrument, self.template,
+                                    self.noise, keep_phase) for j in range(len(sel))]
+                pending.append(futs)
+                if len(pending) > 1:
+                    for f in pending.pop(0):
+                        res = f.result()
+                        if progress is not None:
+                            progress(res["TIME"].size)
+                        yield res
+            for futs in pending:
+                for f in futs:
+                    res = f.result()
+                    if progress is not None:
+                        progress(res["TIME"].size)
+                    yield res
+
+
+def recorded_gti(gti: np.ndarray, noise: NoiseModel) -> np.ndarray:
+    """GTI bounds in the spacecraft clock's time (the same mapping as the events)."""
+    g = np.asarray(gti, dtype=np.float64).reshape(-1, 2)
+    return np.stack([noise.clock(g[:, 0]), noise.clock(g[:, 1])], axis=1)
+
+
+def check_rates(instrument) -> None:
+    if instrument.pulsed_rate_cps + instrument.background_rate_cps <= 0:
+        raise XnavError(f"instrument {instrument.name}: both rates are zero: nothing to simulate")
