@@ -44,8 +44,9 @@ from xnav.errors import XnavError
 # The geometric good time of the default scenario (2017-08-31T10:00 - 2017-09-05T08:00
 # UTC, Crab, elevation >= 12 deg, Fermi-LAT SAA polygon): measured with
 # xnav.simulate.geometry.good_time_intervals (see tests/validation/test_sim_geometry.py),
-# 232.2 ks. The screening factors bring it to the paper's exposures.
-DEFAULT_GEOMETRIC_EXPOSURE_S = 232.2e3
+# 233.0 ks (propagated paper orbit, 70x70 gravity + Sun + Moon). The screening factors
+# bring it to the paper's exposures.
+DEFAULT_GEOMETRIC_EXPOSURE_S = 233.0e3
 
 
 @dataclass(frozen=True)

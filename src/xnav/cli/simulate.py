@@ -1,0 +1,130 @@
+"""``xnav simulate``: an Insight-HXMT-like pulsar observation on the paper's orbit.
+
+Writes, into the output folder, one event file per instrument (``le_evt.fits`` ...),
+``orbit.fits`` (the true orbit), ``pulsar.par`` and ``truth.json`` (every setting; give
+it back with ``--scenario truth.json`` to reproduce the run). Options override the
+scenario file, which overrides the defaults (the paper's 5-day Crab observation).
+
+Scenario file (TOML), every table optional::
+
+    [simulation]
+    start = "2017-08-31T10:00:00"      # UTC
+    end = "2017-09-05T08:00:00"
+    seed = 1
+    instruments = ["LE", "HE"]          # presets or [instrument.NAME] tables
+    template = "crab"                   # crab, b1821-24, b1509-58, j1811-1925, sinusoid
+    template_widen_percent = 0          # the paper's Table 6: 1, 5, 10
+    # template_file = "profile.txt"     # one density value per phase bin
+    chunk_s = 100
+    apply_screening_factor = true       # the instruments' extra screening (exposure)
+    [orbit]
+    epoch = "2017-09-05T07:59:00"
+    a_km = 6922.8781                    # e, i_deg, raan_deg, argp_deg, M_deg
+    step_s = 10                         # sampling of the written orbit
+    # file = "orbit.fits"               # use an orbit file instead of propagating
+    [orbit.force_model]                 # xnav.orbit.propagator.ForceModel fields
+    gravity_degree = 70
+    [pulsar]
+    par = { F0 = "29.639022542326" }    # TEMPO2 keys over the paper's Crab ephemeris
+    # par_file = "crab.par"
+    [screening]
+    elevation_min_deg = 12
+    atmosphere_height_m = 100e3
+    saa_margin_before_s = 0
+    [noise]
+    white_rms_s = 0                     # red_rms_s, red_spectral_index, clock_offset_s,
+                                        # clock_drift, clock_drift_rate_s_2
+    [instrument.LE]
+    base = "LE"
+    pulsed_rate_cps = 130
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from xnav.cli.common import command, parser
+from xnav.errors import XnavError
+
+
+def build_parser():
+    p = parser("simulate", "simulate an Insight-HXMT-like pulsar observation (events, "
+                           "orbit, par, truth.json)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="output folder (created if needed)")
+    p.add_argument("--instrument", action="append", metavar="NAME",
+                   help="LE, ME, HE or a name defined in the scenario (repeat, or "
+                        "comma-separate, for several)")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML (or a truth.json)")
+    p.add_argument("--start", help="start, ISO UTC (default 2017-08-31T10:00:00)")
+    p.add_argument("--end", help="end, ISO UTC (default 2017-09-05T08:00:00)")
+    p.add_argument("--template", help="pulse profile: crab, b1821-24, b1509-58, "
+                                      "j1811-1925, sinusoid, or a table file")
+    p.add_argument("--widen", type=float, metavar="PERCENT",
+                   help="raise the template's duty cycle by PERCENT %%")
+    p.add_argument("--seed", type=int, help="random seed (default 1)")
+    p.add_argument("--threads", type=int, help="worker threads (default 2)")
+    p.add_argument("--no-screening-factor", action="store_true",
+                   help="keep the whole geometric good time (no extra screening)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only the summary")
+    return p
+
+
+@command("simulate")
+def main(argv=None):
+    from pathlib import Path
+
+    from xnav.simulate import instruments as instr_mod
+    from xnav.simulate.scenario import Scenario, load_scenario, run_scenario
+
+    args = build_parser().parse_args(argv)
+    scn = load_scenario(args.scenario) if args.scenario else Scenario()
+    if args.instrument:
+        names = [n.strip() for item in args.instrument for n in item.split(",") if n.strip()]
+        known = {i.name: i for i in scn.instruments}
+        scn.instruments = [known[n] if n in known else instr_mod.get_instrument(n)
+                           for n in names]
+    if args.start:
+        scn.start = args.start
+    if args.end:
+        scn.end = args.end
+    if args.template:
+        if Path(args.template).is_file():
+            scn.template_file = args.template
+        else:
+            scn.template, scn.template_file = args.template, None
+    if args.widen is not None:
+        scn.template_widen_percent = args.widen
+    if args.seed is not None:
+        scn.seed = args.seed
+    if args.threads is not None:
+        if args.threads < 1:
+            raise XnavError("--threads must be >= 1")
+        scn.threads = args.threads
+    if args.no_screening_factor:
+        scn.apply_screening_factor = False
+    scn.times()  # validates the dates before any work
+    scn.get_template()
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise XnavError(f"{out}: exists and is not a folder; give a folder for -o")
+
+    def log(msg):
+        if not args.quiet:
+            print(msg, file=sys.stderr)
+
+    tic = time.perf_counter()
+    truth = run_scenario(scn, out, progress=(not args.no_progress) and sys.stderr.isatty(),
+                         log=log)
+    s = truth["summary"]
+    g = s["geometry"]
+    print(f"span {g['span_s'] / 1e3:.1f} ks: target visible {g['visible_s'] / 1e3:.1f} ks, "
+          f"SAA {g['saa_s'] / 1e3:.1f} ks, geometric good time {g['geometric_exposure_s'] / 1e3:.1f} ks")
+    for name, d in s["instruments"].items():
+        print(f"{name}: exposure {d['exposure_s'] / 1e3:.1f} ks (screening factor "
+              f"{d['screening_factor']:.3f}), {d['n_events']} events, {d['n_pulsed']} pulsed "
+              f"-> {out / d['file']}")
+    print(f"wrote {out}/orbit.fits, pulsar.par, truth.json in {time.perf_counter() - tic:.1f} s")
+    return 0
