@@ -1,0 +1,657 @@
+"""High-fidelity orbit propagation: force model, RKF7(8), state transition matrix, batches.
+
+What it does
+------------
+:func:`propagate` integrates a GCRS state from ``t0`` to ``t_end`` (TT seconds since
+``mjdref``; backwards when ``t_end < t0``) under the force terms switched on in a
+:class:`ForceModel`: the Earth's gravity field to any degree and order (ITRS,
+:mod:`xnav.orbit.forces.gravity`), Sun and Moon point masses with the indirect term (JPL
+ephemeris), atmospheric drag (NRLMSISE-00 or Harris-Priester, co-rotating atmosphere)
+and solar radiation pressure with the Earth's conical shadow. It returns a
+:class:`PropagationResult` with a :class:`~xnav.trajectory.Trajectory` sampled at every
+step, the accelerations there (for quintic Hermite dense output, ~1e-5 m between 60 s
+nodes), and optionally the 6x6 state transition matrix and the sensitivities to Cd and Cr.
+:func:`propagate_batch` does the same for K nearby initial states at once.
+
+How (and why it is fast)
+------------------------
+With a fixed step every stage time ``t0 + (i + c_j) h`` is known before integrating, so
+everything that depends only on time is computed first, in one vectorised call each, on
+the distinct stage times (9 per step): the GCRS->ITRS matrices
+(:class:`xnav.earth.EarthOrientation`), the Earth rotation vector, the geocentric Sun and
+Moon (:class:`xnav.solar_system.Ephemeris`, TDB from a spline of ERFA's TDB-TT). The
+numba loop over steps and stages then only does arithmetic. In adaptive mode the step
+times are not known in advance; the same tables are built per trial step (13 times).
+
+Drag with NRLMSISE-00: ``pymsis`` costs ~0.3 ms per call, so it is never called per
+stage. A cheap predictor run (gravity to degree <= 12, Harris-Priester density, all
+other terms) gives the path; MSIS is evaluated in ONE batch at all step nodes of that
+path and the ratio f(t) = rho_MSIS / rho_HP along it is splined in time. The final run
+uses rho = f(t) * rho_HP(actual position, t): Harris-Priester carries the local altitude
+and bulge dependence, MSIS the level. The error is |dr| * |grad ln rho_MSIS -
+grad ln rho_HP|, with dr the predictor-to-final difference (hundreds of m over days):
+a relative density error ~1e-4, a thousand times below the model's own ~15% (measured
+by re-iterating once, see ``meta['msis_iteration_change_m']`` and the tests).
+
+Variational equations (``stm=True``): Phi' = [[0, I], [G, D]] Phi with G = d a / d r
+from the full gravity-field gradient (the gravity module's ``accel_and_gradient_itrs``,
+rotated to GCRS) plus the Sun and Moon point-mass gradients plus the drag term through
+the co-rotation, and D = d a / d v of drag. Not included: the density gradient and the
+SRP gradient (relative contribution < 1e-4 of G). Sensitivities to Cd and Cr integrate
+S' = [[0, I], [G, D]] S + [0; d a / d p] with d a / d Cd = a_drag / Cd,
+d a / d Cr = a_srp / Cr.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numba
+import numpy as np
+
+from xnav.constants import (AU_M, F_EARTH_WGS84, R_EARTH_EQ_M, R_SUN_M,
+                            SOLAR_PRESSURE_1AU_N_M2)
+from xnav.errors import XnavError
+from xnav.orbit.forces.drag import HARRIS_PRIESTER_TABLE, accel_drag, harris_priester
+from xnav.orbit.forces.gravity import accel_and_gradient_itrs, accel_itrs
+from xnav.orbit.forces.srp import accel_srp
+from xnav.orbit.forces.third_body import accel_point_mass, gradient_point_mass
+from xnav.orbit.integrators import A as RK_A
+from xnav.orbit.integrators import B8 as RK_B8
+from xnav.orbit.integrators import C as RK_C
+from xnav.orbit.integrators import E as RK_E
+from xnav.orbit.integrators import NSTAGES, hermite_quintic, integrate_adaptive
+from xnav.trajectory import Trajectory
+
+DRAG_MODELS = ("nrlmsise00", "harris-priester")
+# Earth rotation rate d(ERA)/dt (IERS 2010 eq. 5.15), rad/s of TT to ~1e-8 relative
+_ERA_RATE = 2.0 * np.pi * 1.00273781191135448 / 86400.0
+_PREDICTOR_DEGREE = 12
+
+
+@dataclass(frozen=True)
+class ForceModel:
+    """Switches and spacecraft parameters of the force model (SI units).
+
+    ``area_m2`` and ``mass_kg`` have no default: they must be given when drag or SRP is
+    on. ``cd`` 2.2 and ``cr`` 1.5 are conventional starting values for a compact
+    spacecraft, to be fitted (the STM gives the partials).
+    """
+
+    gravity_degree: int = 70
+    gravity_order: int | None = None
+    gravity_file: str | None = None
+    sun: bool = True
+    moon: bool = True
+    drag: bool = False
+    drag_model: str = "nrlmsise00"
+    srp: bool = False
+    cd: float = 2.2
+    cr: float = 1.5
+    area_m2: float | None = None
+    mass_kg: float | None = None
+    space_weather_file: str | None = None
+    ephemeris_file: str | None = None
+    hp_exponent: float = 4.0
+
+    def validate(self, where: str = "force model") -> None:
+        if self.gravity_degree < 0 or (self.gravity_order is not None and
+                                       not 0 <= self.gravity_order <= self.gravity_degree):
+            raise XnavError(f"{where}: gravity degree/order {self.gravity_degree}/"
+                            f"{self.gravity_order} invalid; need 0 <= order <= degree")
+        if self.drag and self.drag_model not in DRAG_MODELS:
+            raise XnavError(f"{where}: drag_model {self.drag_model!r} unknown; use one of "
+                            f"{', '.join(DRAG_MODELS)}")
+        if self.drag or self.srp:
+            for name in ("area_m2", "mass_kg"):
+                val = getattr(self, name)
+                if val is None or not np.isfinite(val) or val <= 0:
+                    raise XnavError(f"{where}: {name} must be a positive number when drag or "
+                                    f"SRP is on (got {val!r})")
+        for name in ("cd", "cr"):
+            val = getattr(self, name)
+            if not np.isfinite(val) or val < 0:
+                raise XnavError(f"{where}: {name} must be a non-negative number (got {val!r})")
+
+    def terms(self) -> list[str]:
+        """Names of the active force terms, in the order they are summed."""
+        out = [f"gravity {self.gravity_degree}x{self._order()}"]
+        if self.sun:
+            out.append("sun")
+        if self.moon:
+            out.append("moon")
+        if self.drag:
+            out.append(f"drag ({self.drag_model})")
+        if self.srp:
+            out.append("srp (conical shadow)")
+        return out
+
+    def _order(self) -> int:
+        return self.gravity_degree if self.gravity_order is None else int(self.gravity_order)
+
+
+@dataclass
+class PropagationResult:
+    """What :func:`propagate` produced (samples in increasing time order).
+
+    ``stm[k]`` = d x(t_k) / d x(t0) (6x6, x = (r, v)); ``sensitivity[k]`` =
+    d x(t_k) / d (Cd, Cr) (6x2). ``meta`` records the force terms, steps and evaluations.
+    """
+
+    trajectory: Trajectory
+    acceleration: np.ndarray
+    stm: np.ndarray | None = None
+    sensitivity: np.ndarray | None = None
+    nfev: int = 0
+    meta: dict = field(default_factory=dict)
+
+    def sample(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """Position and velocity at TT times ``t`` (quintic Hermite, ~1e-5 m at 60 s)."""
+        tr = self.trajectory
+        return hermite_quintic(tr.t, tr.r, tr.v, self.acceleration, t)
+
+
+@dataclass
+class BatchResult:
+    """K propagations sharing one time grid: ``y`` (K, N, 6) GCRS r, v; ``a`` (K, N, 3)."""
+
+    mjdref: int
+    t: np.ndarray
+    y: np.ndarray
+    a: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def trajectory(self, k: int) -> Trajectory:
+        return Trajectory(self.mjdref, self.t, self.y[k, :, :3], self.y[k, :, 3:],
+                          source=f"propagated candidate {k}", meta=dict(self.meta))
+
+    def sample(self, k: int, t) -> tuple[np.ndarray, np.ndarray]:
+        return hermite_quintic(self.t, self.y[k, :, :3], self.y[k, :, 3:], self.a[k], t)
+
+
+# ------------------------------------------------------------------ numba kernel
+# params layout
+_P_GM, _P_RADIUS, _P_GMSUN, _P_GMMOON, _P_CDAM, _P_CRAM, _P_P1AU, _P_RSUN, _P_ROCC, \
+    _P_HPN, _P_AEQ, _P_FLAT = range(12)
+# flags layout
+_F_NMAX, _F_MMAX, _F_SUN, _F_MOON, _F_DRAG, _F_SRP, _F_STM = range(7)
+
+
+@numba.njit(cache=True)
+def _accel(r, v, R, sun, moon, omega, fac, C, S, hp_table, P, FL, want_grad):
+    """Total acceleration in GCRS, plus (if want_grad) G = da/dr, D = da/dv and the
+    parameter partials da/dCd, da/dCr."""
+    ri = np.empty(3)
+    for k in range(3):
+        ri[k] = R[k, 0] * r[0] + R[k, 1] * r[1] + R[k, 2] * r[2]
+    G = np.zeros((3, 3))
+    D = np.zeros((3, 3))
+    dcd = np.zeros(3)
+    dcr = np.zeros(3)
+    if want_grad:
+        ai, Gi = accel_and_gradient_itrs(ri, P[_P_GM], P[_P_RADIUS], C, S, FL[_F_NMAX],
+                                         FL[_F_MMAX])
+        # G_gcrs = R^T Gi R
+        tmp = np.zeros((3, 3))
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += Gi[i, k] * R[k, j]
+                tmp[i, j] = acc
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += R[k, i] * tmp[k, j]
+                G[i, j] = acc
+    else:
+        ai = accel_itrs(ri, P[_P_GM], P[_P_RADIUS], C, S, FL[_F_NMAX], FL[_F_MMAX])
+    a = np.empty(3)
+    for k in range(3):
+        a[k] = R[0, k] * ai[0] + R[1, k] * ai[1] + R[2, k] * ai[2]
+    if FL[_F_SUN]:
+        a += accel_point_mass(r, sun, P[_P_GMSUN])
+        if want_grad:
+            G += gradient_point_mass(r, sun, P[_P_GMSUN])
+    if FL[_F_MOON]:
+        a += accel_point_mass(r, moon, P[_P_GMMOON])
+        if want_grad:
+            G += gradient_point_mass(r, moon, P[_P_GMMOON])
+    if FL[_F_DRAG]:
+        si = np.empty(3)
+        for k in range(3):
+            si[k] = R[k, 0] * sun[0] + R[k, 1] * sun[1] + R[k, 2] * sun[2]
+        rho = fac * harris_priester(ri, si, P[_P_HPN], hp_table, P[_P_AEQ], P[_P_FLAT])
+        ad = accel_drag(r, v, rho, omega, P[_P_CDAM])
+        a += ad
+        if want_grad and rho > 0.0:
+            vr = np.empty(3)
+            vr[0] = v[0] - (omega[1] * r[2] - omega[2] * r[1])
+            vr[1] = v[1] - (omega[2] * r[0] - omega[0] * r[2])
+            vr[2] = v[2] - (omega[0] * r[1] - omega[1] * r[0])
+            vn = np.sqrt(vr[0] ** 2 + vr[1] ** 2 + vr[2] ** 2)
+            f = -0.5 * rho * P[_P_CDAM]
+            for i in range(3):
+                for j in range(3):
+                    D[i, j] = f * (vn * (1.0 if i == j else 0.0) + vr[i] * vr[j] / vn)
+            # d vr / d r = -[omega x]
+            Om = np.zeros((3, 3))
+            Om[0, 1] = -omega[2]
+            Om[0, 2] = omega[1]
+            Om[1, 0] = omega[2]
+            Om[1, 2] = -omega[0]
+            Om[2, 0] = -omega[1]
+            Om[2, 1] = omega[0]
+            for i in range(3):
+                for j in range(3):
+                    acc = 0.0
+                    for k in range(3):
+                        acc -= D[i, k] * Om[k, j]
+                    G[i, j] += acc
+            if P[_P_CDAM] > 0:
+                dcd[:] = ad / P[_P_CDAM]
+    if FL[_F_SRP]:
+        asr = accel_srp(r, sun, P[_P_CRAM], P[_P_P1AU], P[_P_RSUN], P[_P_ROCC])
+        a += asr
+        if want_grad and P[_P_CRAM] > 0:
+            dcr[:] = asr / P[_P_CRAM]
+    return a, G, D, dcd, dcr
+
+
+@numba.njit(cache=True)
+def _rhs(t, y, istep, istage, args):
+    C, S, TR, TS, TM, TW, TF, IDX, P, FL, HP, PSCALE = args
+    j = IDX[istep, istage]
+    stm = FL[_F_STM] != 0
+    a, G, D, dcd, dcr = _accel(y[0:3], y[3:6], TR[j], TS[j], TM[j], TW[j], TF[j], C, S, HP,
+                               P, FL, stm)
+    out = np.empty(y.size)
+    out[0:3] = y[3:6]
+    out[3:6] = a
+    if stm:
+        # columns of Phi (6x6) then of the (6x2) sensitivity, column-major in y[6:]
+        ncol = (y.size - 6) // 6
+        for c in range(ncol):
+            base = 6 + 6 * c
+            for i in range(3):
+                out[base + i] = y[base + 3 + i]
+            for i in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += G[i, k] * y[base + k] + D[i, k] * y[base + 3 + k]
+                out[base + 3 + i] = acc
+        if ncol == 8:
+            # parameters are Cd and Cr; a depends on them through Cd*A/m and Cr*A/m
+            for i in range(3):
+                out[6 + 36 + 3 + i] += dcd[i] * PSCALE[0]
+                out[6 + 42 + 3 + i] += dcr[i] * PSCALE[1]
+    return out
+
+
+# The stage loop of integrators.rk78_step / rk78_fixed, with _rhs called directly:
+# numba cannot cache a function that receives another jitted function as an argument,
+# and recompiling the whole force model (~15 s) in every process is not acceptable.
+@numba.njit(cache=True)
+def _step(t, y, h, istep, args, k):
+    n = y.size
+    yi = np.empty(n)
+    for s in range(NSTAGES):
+        for m in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += RK_A[s, j] * k[j, m]
+            yi[m] = y[m] + h * acc
+        k[s, :] = _rhs(t + RK_C[s] * h, yi, istep, s, args)
+    ynew = np.empty(n)
+    err = np.empty(n)
+    for m in range(n):
+        acc8 = 0.0
+        acce = 0.0
+        for j in range(NSTAGES):
+            acc8 += RK_B8[j] * k[j, m]
+            acce += RK_E[j] * k[j, m]
+        ynew[m] = y[m] + h * acc8
+        err[m] = h * acce
+    return ynew, err
+
+
+@numba.njit(cache=True)
+def _run_fixed(y0, t0, h, nsteps, args):
+    n = y0.size
+    ts = np.empty(nsteps + 1)
+    ys = np.empty((nsteps + 1, n))
+    dys = np.empty((nsteps + 1, n))
+    k = np.empty((NSTAGES, n))
+    y = y0.copy()
+    ts[0] = t0
+    ys[0] = y
+    for i in range(nsteps):
+        y, _ = _step(t0 + i * h, y, h, i, args, k)
+        dys[i] = k[0]
+        ts[i + 1] = t0 + (i + 1) * h
+        ys[i + 1] = y
+    dys[nsteps] = _rhs(ts[nsteps], y, nsteps, 0, args)
+    return ts, ys, dys
+
+
+@numba.njit(cache=True, parallel=True)
+def _run_batch(y0s, t0, h, nsteps, args):
+    K = y0s.shape[0]
+    n = y0s.shape[1]
+    ys = np.empty((K, nsteps + 1, n))
+    dys = np.empty((K, nsteps + 1, n))
+    for kk in numba.prange(K):
+        _, y, dy = _run_fixed(y0s[kk], t0, h, nsteps, args)
+        ys[kk] = y
+        dys[kk] = dy
+    return ys, dys
+
+
+@numba.njit(cache=True)
+def _one_step(y, t, h, args):
+    k = np.empty((NSTAGES, y.size))
+    ynew, err = _step(t, y, h, 0, args, k)
+    return ynew, err, k[0].copy()
+
+
+@numba.njit(cache=True)
+def _deriv_at(y, t, args):
+    return _rhs(t, y, 0, 0, args)
+
+
+# ------------------------------------------------------------------ time tables
+class _Context:
+    """Time-independent model data, loaded once and shared by predictor/final/batch runs."""
+
+    def __init__(self, force: ForceModel, mjdref: int, t_lo: float, t_hi: float):
+        from xnav.earth import EarthOrientation
+        from xnav.orbit.forces.gravity import GravityField
+        from xnav.solar_system import Ephemeris
+
+        force.validate()
+        self.force = force
+        self.mjdref = int(mjdref)
+        self.field = GravityField.load(force.gravity_file, nmax=max(force.gravity_degree, 2))
+        if force.gravity_degree > self.field.nmax:
+            raise XnavError(f"{self.field.source}: gravity degree {force.gravity_degree} "
+                            f"asked for, the field stops at {self.field.nmax}")
+        self.eop = EarthOrientation(self.mjdref, t_lo, t_hi)
+        self.eph = Ephemeris(force.ephemeris_file) if (force.sun or force.moon or force.drag
+                                                     or force.srp) else None
+        self.sw = None
+        if force.drag and force.drag_model == "nrlmsise00":
+            from xnav.orbit.forces.space_weather import SpaceWeather
+
+            self.sw = SpaceWeather.load(force.space_weather_file)
+        # TDB - TT on a 30-min grid (its shortest geocentric periods are ~half a month;
+        # the spline error is < 1e-12 s)
+        from scipy.interpolate import CubicSpline
+
+        from xnav.time import tdb_minus_tt
+
+        tg = np.arange(t_lo - 7200.0, t_hi + 7200.0 + 1800.0, 1800.0)
+        self._dtdb = CubicSpline(tg, tdb_minus_tt(self.mjdref, tg))
+
+    def params(self, force: ForceModel):
+        am = (force.area_m2 / force.mass_kg) if (force.area_m2 and force.mass_kg) else 0.0
+        gm_sun = self.eph.gm("sun") if self.eph is not None else 0.0
+        gm_moon = self.eph.gm("moon") if self.eph is not None else 0.0
+        P = np.array([self.field.gm, self.field.radius, gm_sun, gm_moon, force.cd * am,
+                      force.cr * am, SOLAR_PRESSURE_1AU_N_M2, R_SUN_M, R_EARTH_EQ_M,
+                      force.hp_exponent, R_EARTH_EQ_M, F_EARTH_WGS84])
+        return P
+
+    def flags(self, force: ForceModel, stm: bool):
+        return np.array([force.gravity_degree, force._order(), int(force.sun),
+                         int(force.moon), int(force.drag), int(force.srp), int(stm)],
+                        dtype=np.int64)
+
+    def tables(self, times: np.ndarray):
+        """GCRS->ITRS matrices, geocentric Sun and Moon, Earth rotation vector at times."""
+        R = self.eop.gcrs_to_itrs_matrix(times)
+        omega = _ERA_RATE * R[:, 2, :]  # ITRS pole in GCRS is the third row of R
+        n = times.size
+        sun = np.zeros((n, 3))
+        moon = np.zeros((n, 3))
+        if self.eph is not None:
+            t_tdb = times + self._dtdb(times)
+            earth = self.eph.position("earth", self.mjdref, t_tdb)
+            if self.force.sun or self.force.drag or self.force.srp:
+                sun = self.eph.position("sun", self.mjdref, t_tdb) - earth
+            if self.force.moon:
+                moon = self.eph.position("moon", self.mjdref, t_tdb) - earth
+        return (np.ascontiguousarray(R), np.ascontiguousarray(sun),
+                np.ascontiguousarray(moon), np.ascontiguousarray(omega))
+
+
+def _grid(t0: float, h: float, nsteps: int):
+    """Distinct stage times of a fixed-step run and the (nsteps+1, 13) index into them."""
+    cu, inv = np.unique(np.where(RK_C == 1.0, 0.0, RK_C), return_inverse=True)
+    nu = cu.size
+    base = np.arange(nsteps + 1)
+    times = (t0 + (base[:, None] + cu[None, :]) * h).ravel()
+    idx = np.empty((nsteps + 1, NSTAGES), dtype=np.int64)
+    for j in range(NSTAGES):
+        step_off = 1 if RK_C[j] == 1.0 else 0
+        idx[:, j] = np.minimum(base + step_off, nsteps) * nu + inv[j]
+    # the last row is only used at stage 0 (final derivative); trim unused tail times
+    keep = nsteps * nu + 1
+    return times[:keep], np.minimum(idx, keep - 1)
+
+
+def _check_state(y0, what="initial state"):
+    y0 = np.asarray(y0, dtype=np.float64).reshape(-1)
+    if y0.size != 6 or not np.all(np.isfinite(y0)):
+        raise XnavError(f"{what}: need 6 finite numbers (x, y, z m; vx, vy, vz m/s), got {y0}")
+    rn = np.linalg.norm(y0[:3])
+    if rn < R_EARTH_EQ_M * 0.99:
+        raise XnavError(f"{what}: |r| = {rn / 1e3:.1f} km is inside the Earth; give the "
+                        "position in metres (GCRS)")
+    return y0
+
+
+def _steps(t0, t_end, step):
+    if not (np.isfinite(t0) and np.isfinite(t_end)):
+        raise XnavError(f"propagation span {t0}..{t_end} s is not finite")
+    if not np.isfinite(step) or step <= 0:
+        raise XnavError(f"step must be a positive number of seconds, got {step}")
+    span = t_end - t0
+    if span == 0:
+        raise XnavError("propagation span is zero: give an end time different from the start")
+    nsteps = int(np.ceil(abs(span) / step - 1e-9))
+    return nsteps, span / nsteps
+
+
+def _density_factor(ctx: _Context, force: ForceModel, y0s, t0, h, nsteps, idx, times, tables,
+                    P, C, S):
+    """rho_MSIS / rho_HP along a cheap predictor path, at the table times."""
+    from scipy.interpolate import CubicSpline
+
+    from xnav.orbit.forces.drag import harris_priester_density, nrlmsise00_density
+
+    nd = min(force.gravity_degree, _PREDICTOR_DEGREE)
+    FLp = np.array([nd, min(force._order(), nd), int(force.sun), int(force.moon), 1,
+                    int(force.srp), 0], dtype=np.int64)
+    R, sun, moon, omega = tables
+    ones = np.ones(times.size)
+    args = (C, S, R, sun, moon, omega, ones, idx, P, FLp, HARRIS_PRIESTER_TABLE, np.ones(2))
+    tn, yp, _ = _run_fixed(np.ascontiguousarray(y0s), t0, h, nsteps, args)
+    return _factor_on_path(ctx, force, tn, yp[:, :3], times), yp
+
+
+def _factor_on_path(ctx, force, tn, rpath, times):
+    from scipy.interpolate import CubicSpline
+
+    from xnav.orbit.forces.drag import harris_priester_density, nrlmsise00_density
+
+    Rn, sunn, _, _ = ctx.tables(tn)
+    ri = np.einsum("nij,nj->ni", Rn, rpath)
+    si = np.einsum("nij,nj->ni", Rn, sunn)
+    rho_m = nrlmsise00_density(ctx.mjdref, tn, ri, ctx.sw)
+    rho_h = harris_priester_density(ri, si, force.hp_exponent)
+    if np.any(rho_h <= 0):
+        raise XnavError("drag: the orbit leaves the 100-1000 km range of the density "
+                        "model; switch drag off for this orbit")
+    order = np.argsort(tn)
+    fac = CubicSpline(tn[order], (rho_m / rho_h)[order])
+    return np.ascontiguousarray(fac(times))
+
+
+def _pack_y0(y0, stm: bool, nparam: int):
+    if not stm:
+        return y0.copy()
+    y = np.zeros(6 + 36 + 6 * nparam)
+    y[:6] = y0
+    for c in range(6):
+        y[6 + 6 * c + c] = 1.0
+    return y
+
+
+def propagate(r0, v0, mjdref: int, t0: float, t_end: float, *, step: float = 60.0,
+              force: ForceModel = ForceModel(), stm: bool = False, adaptive: bool = False,
+              rtol: float = 1e-12, atol: float = 1e-6, max_steps: int = 1_000_000,
+              msis_iterations: int = 1) -> PropagationResult:
+    """Propagate a GCRS state (m, m/s) from ``t0`` to ``t_end`` (TT s since ``mjdref``).
+
+    Fixed steps of ``step`` s (shortened to divide the span evenly), or with
+    ``adaptive=True`` step-size control to ``rtol``/``atol`` (m, m/s), the output then at
+    the accepted steps. ``t_end < t0`` propagates backwards. ``stm=True`` adds the 6x6
+    state transition matrix and the Cd/Cr sensitivities at every sample.
+    ``msis_iterations`` > 1 re-evaluates the MSIS density along the previous result
+    (a check of the predictor approximation; 1 is enough).
+    """
+    y0 = _check_state(np.concatenate([np.ravel(r0), np.ravel(v0)]))
+    nsteps, h = _steps(float(t0), float(t_end), float(step))
+    lo, hi = min(t0, t_end), max(t0, t_end)
+    ctx = _Context(force, mjdref, lo, hi)
+    P = ctx.params(force)
+    C, S = ctx.field.C, ctx.field.S
+    nparam = 2 if stm else 0
+    # d a / d Cd = (a_drag / (Cd A/m)) * (A/m), the same for Cr
+    pscale = np.array([force.area_m2 / force.mass_kg if force.area_m2 else 0.0] * 2)
+    meta = {"force_terms": force.terms(), "mjdref": int(mjdref), "t0": float(t0),
+            "t_end": float(t_end)}
+    if not adaptive:
+        times, idx = _grid(float(t0), h, nsteps)
+        tables = ctx.tables(times)
+        fac = np.ones(times.size)
+        msis = force.drag and force.drag_model == "nrlmsise00"
+        if msis:
+            fac, _ = _density_factor(ctx, force, y0, float(t0), h, nsteps, idx, times, tables,
+                                     P, C, S)
+        args = (C, S, *tables, fac, idx, P, ctx.flags(force, stm), HARRIS_PRIESTER_TABLE,
+                pscale)
+        tn, y, dy = _run_fixed(_pack_y0(y0, stm, nparam), float(t0), h, nsteps, args)
+        nfev = nsteps * NSTAGES + 1
+        if msis:
+            changes = []
+            for _ in range(max(0, msis_iterations - 1)):
+                fac = _factor_on_path(ctx, force, tn, y[:, :3], times)
+                args = (C, S, *tables, fac, idx, P, ctx.flags(force, stm),
+                        HARRIS_PRIESTER_TABLE, pscale)
+                _, y2, dy = _run_fixed(_pack_y0(y0, stm, nparam), float(t0), h, nsteps, args)
+                changes.append(float(np.max(np.linalg.norm(y2[:, :3] - y[:, :3], axis=1))))
+                y = y2
+            meta["msis_iteration_change_m"] = changes
+        meta.update(step=float(h), nsteps=int(nsteps), adaptive=False)
+    else:
+        tn, y, dy, nfev, info = _propagate_adaptive(ctx, force, y0, float(t0), float(t_end),
+                                                   step, P, stm, nparam, pscale, rtol, atol,
+                                                   max_steps)
+        meta.update(info)
+    return _result(int(mjdref), tn, y, dy, stm, nfev, meta, force)
+
+
+def _propagate_adaptive(ctx, force, y0, t0, t_end, step, P, stm, nparam, pscale, rtol, atol,
+                        max_steps):
+    C, S = ctx.field.C, ctx.field.S
+    FL = ctx.flags(force, stm)
+    msis = force.drag and force.drag_model == "nrlmsise00"
+    fac_fn = None
+    if msis:
+        # predictor on a fixed 60 s grid (cheap gravity), then a spline of the ratio
+        nsteps, h = _steps(t0, t_end, 60.0)
+        times, idx = _grid(t0, h, nsteps)
+        tables = ctx.tables(times)
+        _, yp = _density_factor(ctx, force, y0, t0, h, nsteps, idx, times, tables, P, C, S)
+        tn = t0 + h * np.arange(nsteps + 1)
+        fac_nodes = _factor_on_path(ctx, force, tn, yp[:, :3], tn)
+        from scipy.interpolate import CubicSpline
+
+        order = np.argsort(tn)
+        fac_fn = CubicSpline(tn[order], fac_nodes[order])
+    idx1 = np.arange(NSTAGES, dtype=np.int64)[None, :]
+
+    def make_args(times):
+        tab = ctx.tables(times)
+        fac = fac_fn(times) if fac_fn is not None else np.ones(times.size)
+        return (C, S, *tab, np.ascontiguousarray(fac), idx1, P, FL, HARRIS_PRIESTER_TABLE,
+                pscale)
+
+    # integrate_adaptive's norm must only see the state, not the STM entries
+    def step_fn(t, y, h):
+        times = t + RK_C * h
+        ynew, err, d0 = _one_step(y, t, h, make_args(times))
+        err = err.copy()
+        err[6:] = 0.0
+        return ynew, err, d0
+
+    res = integrate_adaptive(step_fn, _pack_y0(y0, stm, nparam), t0, t_end, h0=step,
+                             rtol=rtol, atol=atol, max_steps=max_steps)
+    dlast = _deriv_at(res.y[-1], res.t[-1], make_args(np.full(NSTAGES, res.t[-1])))
+    dy = np.vstack([res.dy, dlast[None, :]])
+    info = {"adaptive": True, "nsteps": res.nsteps, "nrejected": res.nrejected,
+            "rtol": rtol, "atol": atol}
+    return res.t, res.y, dy, res.nfev + 1, info
+
+
+def _result(mjdref, tn, y, dy, stm, nfev, meta, force):
+    if tn[-1] < tn[0]:
+        tn, y, dy = tn[::-1], y[::-1], dy[::-1]
+    tn = np.ascontiguousarray(tn)
+    traj = Trajectory(mjdref, tn, y[:, :3], y[:, 3:6],
+                      source=f"propagated ({', '.join(force.terms())})", meta=dict(meta))
+    res = PropagationResult(traj, np.ascontiguousarray(dy[:, 3:6]), nfev=int(nfev), meta=meta)
+    if stm:
+        n = tn.size
+        res.stm = np.ascontiguousarray(y[:, 6:42].reshape(n, 6, 6).transpose(0, 2, 1))
+        res.sensitivity = np.ascontiguousarray(y[:, 42:54].reshape(n, 2, 6).transpose(0, 2, 1))
+    return res
+
+
+def propagate_batch(states, mjdref: int, t0: float, t_end: float, *, step: float = 60.0,
+                    force: ForceModel = ForceModel()) -> BatchResult:
+    """Propagate K initial GCRS states ``states`` (K, 6) (m, m/s) on one fixed-step grid.
+
+    The time-dependent tables (Earth orientation, Sun, Moon) are computed once for all,
+    and the candidates run in parallel (numba ``prange``) on the threads numba is given.
+    With NRLMSISE-00 drag the density ratio is taken along the path of the FIRST state
+    (candidates are nearby orbits; Harris-Priester supplies each one's local density).
+    """
+    states = np.asarray(states, dtype=np.float64)
+    if states.ndim != 2 or states.shape[1] != 6 or states.shape[0] < 1:
+        raise XnavError(f"propagate_batch: states must be a (K, 6) array, got {states.shape}")
+    for k in range(states.shape[0]):
+        _check_state(states[k], f"candidate {k}")
+    nsteps, h = _steps(float(t0), float(t_end), float(step))
+    ctx = _Context(force, mjdref, min(t0, t_end), max(t0, t_end))
+    P = ctx.params(force)
+    C, S = ctx.field.C, ctx.field.S
+    times, idx = _grid(float(t0), h, nsteps)
+    tables = ctx.tables(times)
+    fac = np.ones(times.size)
+    if force.drag and force.drag_model == "nrlmsise00":
+        fac, _ = _density_factor(ctx, force, states[0], float(t0), h, nsteps, idx, times,
+                                 tables, P, C, S)
+    args = (C, S, *tables, fac, idx, P, ctx.flags(force, False), HARRIS_PRIESTER_TABLE,
+            np.zeros(2))
+    ys, dys = _run_batch(np.ascontiguousarray(states), float(t0), h, nsteps, args)
+    tn = float(t0) + h * np.arange(nsteps + 1)
+    a = dys[:, :, 3:6]
+    if h < 0:
+        tn, ys, a = tn[::-1], ys[:, ::-1], a[:, ::-1]
+    meta = {"force_terms": force.terms(), "step": float(h), "nsteps": int(nsteps),
+            "mjdref": int(mjdref)}
+    return BatchResult(int(mjdref), np.ascontiguousarray(tn), np.ascontiguousarray(ys),
+                       np.ascontiguousarray(a), meta)
