@@ -1,0 +1,538 @@
+"""Pulsar ephemeris readers: TEMPO/TEMPO2 ``.par`` files and the Jodrell Bank Crab table.
+
+:func:`read_par` reads what a spin phase at the solar-system barycentre needs (position,
+proper motion, F0..Fn, glitches, TZR) into a :class:`~xnav.timing.pulsar.TimingModel`.
+Numbers are parsed as decimals (Fortran ``D`` exponents accepted) and split into
+double-double pairs, so that F0 and the epochs keep the ~20 digits the files give.
+
+Written here rather than borrowed from PINT because PINT's model builder needs
+astropy Quantities, ``longdouble`` and its own component registry to build a model
+(seconds per file), and its phase evaluation is ``longdouble``; PINT stays the
+independent reference the tests compare with.
+
+Units: ``UNITS TCB`` files are converted to TDB on reading (IAU 2006 resolution B3):
+
+    TDB = TCB - L_B (TCB - T0) + TDB0,   L_B = 1.550519768e-8, TDB0 = -65.5 us,
+    T0 = 1977-01-01T00:00:32.184 TT (MJD 43144.0003725),
+
+so an interval of TCB seconds is (1 - L_B) TDB seconds: an epoch maps by the formula,
+a parameter with the dimension time^-k (F_n: k = n + 1; proper motion, parallax and DM
+as PINT treats them: k = 1; GLTD: k = -1) is multiplied by K^k, K = 1/(1 - L_B). PINT's
+``convert_tcb_tdb`` (and tempo2's ``transform``) use the same scaling with the
+Irwin & Fukushima (1999) constant K - 1 = 1.55051979176e-8 and no TDB0 offset; pass
+``tcb_constants=(1 - 1/(1 + 1.55051979176e-8), 0.0)`` to reproduce them exactly. TDB0
+shifts every converted epoch by 65.5 us, i.e. a constant phase F0 TDB0 for phases
+counted from PEPOCH and nothing for phases referred to a TZR (also converted here; PINT
+leaves TZRMJD unconverted).
+
+Ecliptic coordinates (ELONG/ELAT, PMELONG/PMELAT) are rotated to ICRS about the x axis by
+the obliquity named by ECL (default IERS2010, 84381.406 arcsec), as TEMPO2 and PINT do:
+their ecliptic frame is ICRS tilted by the obliquity, no precession.
+
+The Jodrell Bank monthly Crab ephemeris (:func:`read_crab_monthly`) is a table of
+(nu, nudot) at the barycentric arrival time of a reference pulse; see its docstring.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from decimal import Decimal, InvalidOperation, localcontext
+from pathlib import Path
+
+from xnav.constants import L_B, T0_MJD, TDB0_S
+from xnav.errors import XnavError
+from xnav.timing.pulsar import Glitch, PhaseReference, TimingModel, mas_per_year_to_rad_per_s
+
+
+class UnmodelledParameterWarning(UserWarning):
+    """The ephemeris has parameters that xnav does not model (listed in the message)."""
+
+
+_OBLIQUITY_ARCSEC = {"IERS2010": 84381.406, "IERS2003": 84381.4059}
+
+# Accepted, with no effect on the spin phase at the SSB at infinite frequency.
+_METADATA = {
+    "PSR", "PSRJ", "PSRB", "NAME", "EPHEM", "CLK", "CLOCK", "UNITS", "TIMEEPH", "T2CMETHOD",
+    "DILATEFREQ", "PLANET_SHAPIRO", "CORRECT_TROPOSPHERE", "TRES", "EPHVER", "MODE", "NITS",
+    "NTOA", "CHI2", "CHI2R", "INFO", "DMEPOCH", "DMDATA", "START", "FINISH", "TZRMJD",
+    "TZRFRQ", "TZRSITE", "ECL", "POSEPOCH", "PEPOCH", "RAJ", "DECJ", "ELONG", "ELAT",
+    "LAMBDA", "BETA", "PMRA", "PMDEC", "PMELONG", "PMELAT", "PMLAMBDA", "PMBETA", "PX",
+    "DM", "SWM", "NE_SW", "SOLARN0", "TRACK", "NOTRACK", "RM", "DMMODEL",
+}
+# noise-model parameters weight TOAs in a fit; they do not change the deterministic phase
+_NOISE = re.compile(
+    r"^(T2)?(EFAC|EQUAD|ECORR)$|^(TN|RN)\w*$|^(RNAMP|RNIDX|DMEFAC|DMEQUAD)$"
+)
+_BINARY = re.compile(
+    r"^(BINARY|PB|PBDOT|A1|A1DOT|XDOT|ECC|E|EDOT|OM|OMDOT|T0|TASC|EPS1|EPS2|EPS1DOT|EPS2DOT|"
+    r"SINI|M2|MTOT|KIN|KOM|H3|H4|STIG|GAMMA|DR|DTH|SHAPMAX|XPBDOT|FB\d+|ORBIFUNC|"
+    r"PB_\d+|A1_\d+|T0_\d+|OM_\d+|ECC_\d+)$"
+)
+_F = re.compile(r"^F(\d+)$")
+_GLITCH = re.compile(r"^GL(EP|PH|F0|F1|F2|F0D|TD)_(\d+)$")
+_DMDERIV = re.compile(r"^DM(\d+)$")
+_MONTHS = {
+    "JAN": 1, "FEB": 2, "MAR": 3, "APR": 4, "MAY": 5, "JUN": 6, "JUL": 7, "JLY": 7,
+    "AUG": 8, "SEP": 9, "OCT": 10, "NOV": 11, "DEC": 12,
+}
+
+
+# --------------------------------------------------------------------------------------
+# decimal helpers
+
+
+def _decimal(text: str, where: str, name: str) -> Decimal:
+    try:
+        d = Decimal(text.replace("D", "E").replace("d", "e"))
+    except InvalidOperation:
+        raise XnavError(f"{where}: {name} = {text!r} is not a number; fix that field") from None
+    if not d.is_finite():
+        raise XnavError(f"{where}: {name} = {text!r} is not finite; fix that field")
+    return d
+
+
+def _dd(d: Decimal) -> tuple[float, float]:
+    """A decimal as a double-double (hi, lo)."""
+    with localcontext() as ctx:
+        ctx.prec = 50
+        hi = float(d)
+        lo = float(d - Decimal(hi))
+    return hi, lo
+
+
+def _epoch(mjd: Decimal) -> tuple[int, float, float]:
+    """A decimal MJD as (day, seconds hi, seconds lo)."""
+    with localcontext() as ctx:
+        ctx.prec = 50
+        day = int(mjd.to_integral_value(rounding="ROUND_FLOOR"))
+        hi, lo = _dd((mjd - day) * 86400)
+    return day, hi, lo
+
+
+def _sexagesimal(text: str, where: str, name: str) -> float:
+    """'hh:mm:ss.s' or '+dd:mm:ss.s' -> value in hours/degrees (sign from the text)."""
+    s = text.strip()
+    neg = s.startswith("-")
+    parts = s.lstrip("+-").split(":")
+    if not 1 <= len(parts) <= 3:
+        raise XnavError(f"{where}: {name} = {text!r} is not hh:mm:ss.s / dd:mm:ss.s; fix it")
+    try:
+        vals = [float(p.replace("D", "E")) for p in parts]
+    except ValueError:
+        raise XnavError(f"{where}: {name} = {text!r} is not hh:mm:ss.s / dd:mm:ss.s; fix it") from None
+    v = sum(x / 60.0**k for k, x in enumerate(vals))
+    return -v if neg else v
+
+
+# --------------------------------------------------------------------------------------
+
+
+def _tokens(path: Path) -> tuple[dict[str, list[str]], list[tuple[str, list[str]]]]:
+    try:
+        text = path.read_text(errors="replace")
+    except OSError as exc:
+        raise XnavError(f"{path}: cannot read the ephemeris ({exc.strerror})") from None
+    params: dict[str, list[str]] = {}
+    repeated: list[tuple[str, list[str]]] = []
+    for raw in text.splitlines():
+        line = raw.strip()
+        if not line or line.startswith("#") or line in ("C", "c") or line[:2] in ("C ", "c "):
+            continue
+        tok = line.split()
+        name = tok[0].upper()
+        if name in params or name in ("JUMP", "DMJUMP", "EFAC", "EQUAD", "ECORR", "T2EFAC",
+                                       "T2EQUAD", "TNEF", "TNEQ"):
+            repeated.append((name, tok[1:]))
+            continue
+        params[name] = tok[1:]
+    return params, repeated
+
+
+def read_par(
+    path, *, tcb_constants: tuple[float, float] = (L_B, TDB0_S), units: str | None = None
+) -> TimingModel:
+    """Read a TEMPO/TEMPO2 ``.par`` file into a TDB :class:`TimingModel`.
+
+    ``tcb_constants`` = (L_B, TDB0 in s) for ``UNITS TCB`` files (module docstring).
+    ``units`` ('TDB' or 'TCB') overrides the file's UNITS line, for files whose label is
+    wrong: the Insight-HXMT ``Crab_ephemeris_2017.par`` says TCB, but its F0 agrees with
+    the Jodrell Bank (TDB) ephemeris and with the paper's TDB value to 2e-9 Hz as read,
+    and misses them by F0 L_B = 4.6e-7 Hz once converted.
+    Parameters that do not affect the phase at the SSB at infinite frequency but are not
+    modelled (DM and DMX for the photons, WAVE timing-noise terms, JUMPs, FD terms, ...)
+    are listed in one :class:`UnmodelledParameterWarning`; a binary model (phases off by
+    many cycles) and missing F0, PEPOCH or position raise :class:`XnavError`.
+    """
+    path = Path(path)
+    where = str(path)
+    params, repeated = _tokens(path)
+    if not params:
+        raise XnavError(f"{where}: no parameters found; is this a .par file?")
+
+    def val(name: str) -> str | None:
+        v = params.get(name)
+        if v is None:
+            return None
+        if not v:
+            raise XnavError(f"{where}: {name} has no value; give one or remove the line")
+        return v[0]
+
+    def dec(name: str) -> Decimal | None:
+        v = val(name)
+        return None if v is None else _decimal(v, where, name)
+
+    # ---- refuse what changes phases by many cycles --------------------------------
+    binary = sorted(k for k in params if _BINARY.match(k))
+    binary += sorted({k for k, _ in repeated if _BINARY.match(k)} - set(binary))
+    if binary:
+        raise XnavError(
+            f"{where}: binary-orbit parameters {', '.join(binary)}: xnav does not model binary"
+            " pulsars (their orbit moves pulse phases by many cycles); use an isolated pulsar"
+        )
+
+    units = (units or val("UNITS") or "TDB").upper()
+    if units not in ("TDB", "TCB"):
+        raise XnavError(f"{where}: UNITS {units!r} is not TDB or TCB; fix the UNITS line")
+    lb, tdb0 = (float(tcb_constants[0]), float(tcb_constants[1])) if units == "TCB" else (0.0, 0.0)
+
+    with localcontext() as ctx:
+        ctx.prec = 50
+        lb_d = Decimal(repr(lb))
+        kk = 1 / (1 - lb_d)  # TCB -> TDB scale of a rate: K = 1/(1 - L_B)
+        t0 = Decimal(repr(T0_MJD))
+        tdb0_days = Decimal(repr(tdb0)) / 86400
+
+        def to_tdb_mjd(d: Decimal) -> Decimal:
+            if units == "TDB":
+                return d
+            return t0 + (d - t0) * (1 - lb_d) + tdb0_days
+
+        def rate(d: Decimal, k: int) -> Decimal:  # a parameter of dimension time^-k
+            return d if units == "TDB" else d * kk**k
+
+        # ---- spin -------------------------------------------------------------------
+        fterms: dict[int, Decimal] = {}
+        for name in params:
+            m = _F.match(name)
+            if m:
+                fterms[int(m.group(1))] = dec(name)
+        if 0 not in fterms:
+            raise XnavError(
+                f"{where}: no F0 (spin frequency, Hz) field; the ephemeris needs F0"
+                + (" (P0 given: convert it, F0 = 1/P0)" if "P0" in params else "")
+            )
+        if fterms[0] <= 0:
+            raise XnavError(f"{where}: F0 = {fterms[0]} must be positive (Hz); fix it")
+        nmax = max(fterms)
+        f_dd = [_dd(rate(fterms.get(k, Decimal(0)), k + 1)) for k in range(nmax + 1)]
+
+        pep = dec("PEPOCH")
+        if pep is None:
+            raise XnavError(f"{where}: no PEPOCH (epoch of F0, MJD) field; add it")
+        pep_day, pep_hi, pep_lo = _epoch(to_tdb_mjd(pep))
+
+        def epoch_of(name: str):
+            d = dec(name)
+            if d is None:
+                return None
+            day, hi, _ = _epoch(to_tdb_mjd(d))
+            return (day, hi)
+
+        posepoch = epoch_of("POSEPOCH") or (pep_day, pep_hi)
+        start = epoch_of("START")
+        finish = epoch_of("FINISH")
+
+        # ---- position ---------------------------------------------------------------
+        mas = mas_per_year_to_rad_per_s
+        if val("RAJ") is not None or val("DECJ") is not None:
+            if val("RAJ") is None or val("DECJ") is None:
+                missing = "RAJ" if val("RAJ") is None else "DECJ"
+                raise XnavError(f"{where}: {missing} is missing (position needs RAJ and DECJ)")
+            ra = math.radians(15.0 * _sexagesimal(val("RAJ"), where, "RAJ"))
+            de = math.radians(_sexagesimal(val("DECJ"), where, "DECJ"))
+            pmra = mas(float(rate(dec("PMRA") or Decimal(0), 1)))
+            pmdec = mas(float(rate(dec("PMDEC") or Decimal(0), 1)))
+        else:
+            lon_name = "ELONG" if "ELONG" in params else "LAMBDA"
+            lat_name = "ELAT" if "ELAT" in params else "BETA"
+            if val(lon_name) is None or val(lat_name) is None:
+                raise XnavError(
+                    f"{where}: no position: give RAJ and DECJ (or ELONG and ELAT)"
+                )
+            ecl = (val("ECL") or "IERS2010").upper()
+            if ecl not in _OBLIQUITY_ARCSEC:
+                raise XnavError(
+                    f"{where}: ECL {ecl!r} is not one of {', '.join(_OBLIQUITY_ARCSEC)}; fix it"
+                )
+            pml = dec("PMELONG") if "PMELONG" in params else dec("PMLAMBDA")
+            pmb = dec("PMELAT") if "PMELAT" in params else dec("PMBETA")
+            ra, de, pmra, pmdec = _ecliptic_to_icrs(
+                math.radians(float(dec(lon_name))), math.radians(float(dec(lat_name))),
+                mas(float(rate(pml or Decimal(0), 1))), mas(float(rate(pmb or Decimal(0), 1))),
+                math.radians(_OBLIQUITY_ARCSEC[ecl] / 3600.0),
+            )
+        px = float(rate(dec("PX") or Decimal(0), 1)) * math.pi / 180.0 / 3600.0e3
+
+        # ---- glitches ---------------------------------------------------------------
+        groups: dict[int, dict[str, Decimal]] = {}
+        for name in params:
+            m = _GLITCH.match(name)
+            if m:
+                groups.setdefault(int(m.group(2)), {})[m.group(1)] = dec(name)
+        glitches = []
+        for idx in sorted(groups):
+            g = groups[idx]
+            if "EP" not in g:
+                raise XnavError(f"{where}: glitch {idx} has no GLEP_{idx} (epoch, MJD); add it")
+            f0d = float(rate(g.get("F0D", Decimal(0)), 1))
+            td = float(rate(g.get("TD", Decimal(0)), -1)) * 86400.0
+            if f0d != 0.0 and td <= 0.0:
+                raise XnavError(
+                    f"{where}: GLF0D_{idx} is set but GLTD_{idx} (decay time, days) is not"
+                    " positive; give GLTD_{idx}"
+                )
+            day, hi, _ = _epoch(to_tdb_mjd(g["EP"]))
+            glitches.append(Glitch(
+                epoch=(day, hi), ph=float(g.get("PH", 0)),
+                f0=float(rate(g.get("F0", Decimal(0)), 1)),
+                f1=float(rate(g.get("F1", Decimal(0)), 2)),
+                f2=float(rate(g.get("F2", Decimal(0)), 3)), f0d=f0d, td=td,
+            ))
+
+        # ---- absolute phase reference ---------------------------------------------
+        tzr = None
+        tzrmjd = dec("TZRMJD")
+        if tzrmjd is not None:
+            site = val("TZRSITE") or ""
+            ftext = (val("TZRFRQ") or "inf").lower()
+            if ftext in ("inf", "infinity", "+inf"):
+                freq = math.inf
+            else:
+                freq = float(_decimal(ftext, where, "TZRFRQ"))
+                if freq <= 0.0:  # TEMPO: 0 means infinite frequency
+                    freq = math.inf
+            day, hi, lo = _epoch(to_tdb_mjd(tzrmjd))
+            dm = _dm_at(params, dec, rate, to_tdb_mjd, tzrmjd, pep)
+            tzr = PhaseReference(epoch=(day, hi), site=site, freq_mhz=freq, dm=dm, epoch_lo=lo)
+
+    _warn_unmodelled(where, params, repeated)
+    uncertainties = {}
+    for name, v in params.items():
+        if len(v) >= 2:
+            try:
+                uncertainties[name] = float(v[-1].replace("D", "E"))
+            except ValueError:
+                pass
+    name = val("PSRJ") or val("PSR") or val("PSRB") or path.stem
+    meta = {k: val(k) for k in ("EPHEM", "CLK", "CLOCK", "TIMEEPH") if k in params}
+    meta["uncertainties"] = uncertainties
+    meta["tcb_constants"] = (lb, tdb0) if units == "TCB" else None
+    meta["units_in_file"] = (val("UNITS") or "").upper() or None
+    return TimingModel(
+        name=name, ra=ra, dec=de, pmra=pmra, pmdec=pmdec, px=px,
+        f=tuple(h for h, _ in f_dd), f_lo=tuple(lo for _, lo in f_dd),
+        pepoch=(pep_day, pep_hi), pepoch_lo=pep_lo, posepoch=posepoch,
+        glitches=tuple(glitches), tzr=tzr, units=units, start=start, finish=finish,
+        source=where, meta=meta,
+    )
+
+
+def _dm_at(params, dec, rate, to_tdb_mjd, mjd: Decimal, pep: Decimal) -> float:
+    """DM (pc cm^-3) at ``mjd`` from DM, DM1, DM2, ... (Taylor in Julian years from DMEPOCH)."""
+    dm0 = dec("DM")
+    if dm0 is None:
+        return 0.0
+    terms = [float(rate(dm0, 1))]
+    k = 1
+    while f"DM{k}" in params:
+        terms.append(float(rate(dec(f"DM{k}"), 1)))
+        k += 1
+    ep = dec("DMEPOCH") or pep
+    dt_yr = float(to_tdb_mjd(mjd) - to_tdb_mjd(ep)) / 365.25
+    return sum(c * dt_yr**n / math.factorial(n) for n, c in enumerate(terms))
+
+
+def _nonzero(v: list[str]) -> bool:
+    if not v:
+        return False
+    try:
+        return Decimal(v[0].replace("D", "E")) != 0
+    except InvalidOperation:
+        return True
+
+
+def _warn_unmodelled(where: str, params, repeated) -> None:
+    found: list[str] = []
+    dispersion = [k for k in params
+                  if (k == "DM" or _DMDERIV.match(k) or k.startswith("DMX") or k == "NE_SW"
+                      or k == "SWM") and _nonzero(params[k])]
+    dispersion += sorted({k for k, _ in repeated if k == "DMJUMP"})
+    if dispersion:
+        found.append(
+            f"dispersion ({', '.join(dispersion)}: no effect on X-ray arrival times;"
+            " DM only moves a radio TZR to infinite frequency)"
+        )
+    wave = [k for k in params if k.startswith("WAVE")]
+    if wave:
+        amp = 0.0
+        for k in wave:
+            if re.match(r"^WAVE\d+$", k):
+                for x in params[k][:2]:
+                    try:
+                        amp += abs(float(x.replace("D", "E")))
+                    except ValueError:
+                        pass
+        f0 = float(params["F0"][0].replace("D", "E"))
+        found.append(
+            f"WAVE timing-noise terms ({', '.join(wave)}; up to ~{amp:.3g} s,"
+            f" ~{amp * f0:.3g} cycles: phases are the F-term model only)"
+        )
+    jumps = sorted({k for k, _ in repeated if k == "JUMP"} | {k for k in params if k == "JUMP"})
+    if jumps:
+        found.append("JUMP (per-backend radio offsets: do not apply to X-ray events)")
+    handled = set()
+    for k in params:
+        if (k in _METADATA or _F.match(k) or _GLITCH.match(k) or _NOISE.match(k)
+                or k.startswith("WAVE") or k == "JUMP" or _DMDERIV.match(k) or k.startswith("DMX")):
+            handled.add(k)
+    other = sorted(set(params) - handled)
+    if other:
+        found.append(f"not modelled ({', '.join(other)})")
+    if found:
+        warnings.warn(
+            f"{where}: parameters xnav does not model: " + "; ".join(found),
+            UnmodelledParameterWarning,
+            stacklevel=3,
+        )
+
+
+def _ecliptic_to_icrs(lon, lat, pmlon, pmlat, eps):
+    """Rotate an ecliptic position and proper motion (rad, rad/s) to ICRS RA/Dec."""
+    cl, sl, cb, sb = math.cos(lon), math.sin(lon), math.cos(lat), math.sin(lat)
+    u = (cb * cl, cb * sl, sb)
+    e_lon = (-sl, cl, 0.0)
+    e_lat = (-sb * cl, -sb * sl, cb)
+    w = tuple(pmlon * a + pmlat * b for a, b in zip(e_lon, e_lat))
+    ce, se = math.cos(eps), math.sin(eps)
+
+    def rot(v):  # ecliptic -> equatorial: rotation about x by -eps
+        return (v[0], ce * v[1] - se * v[2], se * v[1] + ce * v[2])
+
+    x, y, z = rot(u)
+    wx, wy, wz = rot(w)
+    ra = math.atan2(y, x) % (2.0 * math.pi)
+    de = math.atan2(z, math.hypot(x, y))
+    ca, sa, cd, sd = math.cos(ra), math.sin(ra), math.cos(de), math.sin(de)
+    pmra = -sa * wx + ca * wy
+    pmdec = -sd * ca * wx - sd * sa * wy + cd * wz
+    return ra, de, pmra, pmdec
+
+
+# --------------------------------------------------------------------------------------
+# Jodrell Bank monthly Crab ephemeris
+
+#: The Crab position the Jodrell Bank ephemeris is computed for (J2000; Lyne et al. 1993).
+JB_CRAB_RA = "05:34:31.97232"
+JB_CRAB_DEC = "+22:00:52.0690"
+
+
+def _read_jb_table(path: Path) -> list[dict]:
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError as exc:
+        raise XnavError(f"{path}: cannot read the Crab ephemeris ({exc.strerror})") from None
+    layout = None
+    rows = []
+    for lineno, raw in enumerate(lines, 1):
+        if "t_JPL" in raw:  # a header line announces the layout that follows
+            layout = "old" if "t_MIT" in raw else "new"
+            continue
+        tok = raw.replace("(", " ").replace(")", " ").split()
+        if len(tok) < 9 or tok[1].upper() not in _MONTHS or not tok[0].isdigit():
+            continue
+        if layout is None:
+            raise XnavError(f"{path}: line {lineno}: data before any column header")
+        try:
+            mjd = int(tok[3])
+            # old: date(3) MJD t_MIT t_JPL t_acc nu sigma_nu nudot sigma_nudot DM tau ...
+            # new: date(3) MJD t_JPL t_acc nu sigma_nu nudot sigma_nudot DM DMdot tau ...
+            i = 5 if layout == "old" else 4
+            t_jpl = Decimal(tok[i])
+            nu = Decimal(tok[i + 2])
+            nudot = Decimal(tok[i + 4]) * Decimal("1e-15")
+        except (ValueError, InvalidOperation, IndexError):
+            raise XnavError(
+                f"{path}: line {lineno}: cannot read MJD, t_JPL, nu, nudot from {raw.strip()!r}"
+            ) from None
+        rows.append({"mjd": mjd, "t_jpl": t_jpl, "nu": nu, "nudot": nudot,
+                     "date": " ".join(tok[:3]), "line": lineno})
+    if not rows:
+        raise XnavError(f"{path}: no ephemeris entries found; is this the JB crab2.txt table?")
+    rows.sort(key=lambda r: r["mjd"])
+    return rows
+
+
+def _mjd_epoch(mjd: float) -> tuple[int, float]:
+    day = math.floor(mjd)
+    return day, (mjd - day) * 86400.0
+
+
+def read_crab_monthly(path, mjd: float, *, max_half_width_days: float = 20.0) -> TimingModel:
+    """The Jodrell Bank monthly Crab ephemeris entry that covers ``mjd`` (TDB).
+
+    The table (``crab2.txt``) gives, per entry, the MJD of the day, ``t_JPL``: the
+    barycentric (TDB, DE200/DE405, de-dispersed to infinite frequency) arrival time, in
+    seconds after 0h of that day, of the first main pulse, and nu, nudot at that
+    time. Two column layouts exist: before Dec 2011 with an extra ``t_MIT`` column after
+    the MJD, and after it with a DMdot column; each layout is announced by its header line.
+
+    The model built from an entry: PEPOCH = TZR = MJD + t_JPL/86400 (TZRSITE '@', infinite
+    frequency: absolute phase 0 is the radio main pulse), F0 = nu, F1 = nudot,
+    F2 = 2 nudot^2 / nu (the Jodrell Bank explanatory notes' prescription, a braking
+    index of 2; its phase over 16 days is ~4e-3 cycles), position RA 05h34m31.97232s,
+    Dec +22d00m52.069s (the Jodrell Bank position), no proper motion.
+
+    Entry i is valid from halfway to its predecessor to halfway to its successor, and at
+    most ``max_half_width_days`` from its own MJD; outside every entry's validity (before
+    or after the table, or in a gap) an XnavError names the nearest entry.
+    """
+    path = Path(path)
+    rows = _read_jb_table(path)
+    mjds = [r["mjd"] for r in rows]
+    chosen = None
+    for i, r in enumerate(rows):
+        lo = r["mjd"] - max_half_width_days
+        hi = r["mjd"] + max_half_width_days
+        if i > 0:
+            lo = max(lo, 0.5 * (mjds[i - 1] + r["mjd"]))
+        if i + 1 < len(rows):
+            hi = min(hi, 0.5 * (r["mjd"] + mjds[i + 1]))
+        if lo <= mjd < hi or (i + 1 == len(rows) and lo <= mjd <= hi):
+            chosen, valid = r, (lo, hi)
+            break
+    if chosen is None:
+        near = min(rows, key=lambda r: abs(r["mjd"] - mjd))
+        raise XnavError(
+            f"{path}: MJD {mjd} is not covered by any entry (table {mjds[0]}..{mjds[-1]}, each"
+            f" entry valid for at most {max_half_width_days:g} days; nearest {near['date']},"
+            f" MJD {near['mjd']}): use an ephemeris for that date"
+        )
+    with localcontext() as ctx:
+        ctx.prec = 50
+        nu, nudot = chosen["nu"], chosen["nudot"]
+        f2 = 2 * nudot * nudot / nu
+        epoch_mjd = Decimal(chosen["mjd"]) + chosen["t_jpl"] / 86400
+    day, hi, lo = _epoch(epoch_mjd)
+    f_dd = [_dd(nu), _dd(nudot), _dd(f2)]
+    ra = math.radians(15.0 * _sexagesimal(JB_CRAB_RA, str(path), "RA"))
+    de = math.radians(_sexagesimal(JB_CRAB_DEC, str(path), "DEC"))
+    return TimingModel(
+        name="B0531+21", ra=ra, dec=de, f=tuple(h for h, _ in f_dd),
+        f_lo=tuple(x for _, x in f_dd), pepoch=(day, hi), pepoch_lo=lo, posepoch=(day, hi),
+        tzr=PhaseReference(epoch=(day, hi), site="@", freq_mhz=math.inf, epoch_lo=lo),
+        units="TDB", start=_mjd_epoch(valid[0]), finish=_mjd_epoch(valid[1]),
+        source=f"{path} ({chosen['date']}, MJD {chosen['mjd']}, line {chosen['line']})",
+        meta={"jb_entry": {k: str(v) for k, v in chosen.items()}},
+    )
