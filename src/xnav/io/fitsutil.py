@@ -57,7 +57,8 @@ def open_fits(path):
     except XnavError:
         raise
     except Exception as exc:  # astropy raises OSError, ValueError, TypeError, VerifyError...
-        raise XnavError(f"{path}: not a readable FITS file ({type(exc).__name__}: {exc})") from None
+        raise XnavError(f"{path}: not a readable FITS file: truncated, corrupt or not FITS "
+                        f"({type(exc).__name__}: {exc}); check or copy the file again") from None
     if len(hdul) == 0:
         raise XnavError(f"{path}: the FITS file has no HDUs")
     return hdul

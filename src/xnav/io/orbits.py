@@ -154,6 +154,15 @@ def _checked(path, t, r, v, what: str):
     return t, r, v
 
 
+def _recentred(mjdref: int, t: np.ndarray) -> tuple[int, np.ndarray]:
+    """Move the reference to the TT day of the first sample (after a scale change the
+    file's first day may be the day before, e.g. UTC 23:59:30 is TT 00:00:39)."""
+    shift = int(np.floor(float(np.min(t)) / DAY_S))
+    if shift == 0:
+        return int(mjdref), t
+    return int(mjdref) + shift, t - float(shift * DAY_S)
+
+
 def derive_velocity(t, r, max_gap: float = DEFAULT_MAX_GAP_S) -> np.ndarray:
     """Velocities (m/s) from positions by a quintic interpolating spline, segment by segment.
 
@@ -256,6 +265,7 @@ def _read_fits_orbit(path, max_gap):
         v = derive_velocity(t, r, max_gap)
         notes.append("no velocity columns: velocities derived from the positions (quintic spline)")
     meta["notes"] = notes
+    mjdref, t = _recentred(mjdref, t)
     return Trajectory(mjdref, t, r, v, source=str(path), meta=meta)
 
 
@@ -289,6 +299,7 @@ def _read_ft2(path, max_gap):
     notes = [n for n in [note] if n] + ["velocities derived from SC_POSITION (quintic spline)"]
     meta = {"file": str(path), "extension": "SC_DATA", "mjdref_file": tref.mjdref_text,
             "frame_file": "J2000 (taken as GCRS)", "telescope": "GLAST", "notes": notes}
+    mjdref, t = _recentred(mjdref, t)
     return Trajectory(mjdref, t, r, v, source=str(path), meta=meta)
 
 
@@ -384,6 +395,7 @@ def _read_sp3(path, max_gap, satellite):
     r, v = _itrs_to_gcrs(mjdref, t, r_itrs, v_itrs)
     meta = {"file": str(path), "satellite": sat, "timesys_file": tsys, "frame_file": coord,
             "notes": notes}
+    mjdref, t = _recentred(mjdref, t)
     return Trajectory(mjdref, t, r, v, source=str(path), meta=meta)
 
 
@@ -419,7 +431,7 @@ def _oem_epoch(path, text, lineno):
         try:
             _, mjdf = erfa.cal2jd(y, int(m.group(2)), int(m.group(3)))
         except Exception:
-            raise XnavError(f"{path}: line {lineno}: {text!r} is not a calendar date") from None
+            raise XnavError(f"{path}: line {lineno}: epoch {text!r} is not a calendar date") from None
         mjd = int(round(mjdf))
     hh, mi, ss = int(m.group(5)), int(m.group(6)), float(m.group(7))
     if hh > 23 or mi > 59 or ss >= 60.0:
@@ -526,6 +538,7 @@ def _read_oem(path, max_gap):
     meta = {"file": str(path), "object_name": first.get("OBJECT_NAME", ""),
             "object_id": first.get("OBJECT_ID", ""), "frame_file": ", ".join(sorted(frames)),
             "timesys_file": first.get("TIME_SYSTEM", ""), "oem_version": version, "notes": []}
+    mjdref, t = _recentred(mjdref, t)
     return Trajectory(mjdref, t, r, v, source=str(path), meta=meta)
 
 
