@@ -171,18 +171,19 @@ def test_single_mjdref_parsed_from_text(tmp_path):
     assert np.max(np.abs(read_events(p3).t - a.t)) < 1e-10
 
 
-def test_hxmt_layout_and_gti_names(tmp_path):
+@pytest.mark.parametrize("gti_name", ["STDGTI", "GTI0"])
+def test_hxmt_layout_and_gti_names(tmp_path, gti_name):
     hx = {"TELESCOP": "HXMT", "INSTRUME": "HE", "TIMESYS": "TT", "MJDREFI": 55927,
           "MJDREFF": 7.6601852e-4, "TIMEZERO": 0.0}
     t = 1.8e8 + np.arange(0, 100.0, 0.5)
     cols = [fits.Column("Time", "D", array=t), fits.Column("PI", "I", array=np.arange(200) % 256),
             fits.Column("Det_ID", "B", array=np.arange(200) % 18)]
     p = _write_table(tmp_path / "he.fits", ext="Events", cols=cols, header=hx,
-                     gti=np.array([[1.8e8, 1.8e8 + 50.0]]), gti_name="STDGTI")
+                     gti=np.array([[1.8e8, 1.8e8 + 50.0]]), gti_name=gti_name)
     ev = read_events(p)
     assert ev.meta["telescope"] == "HXMT" and ev.meta["instrument"] == "HE"
     assert len(ev) == 101  # 0.0 .. 50.0 inclusive in 0.5 s steps
-    assert ev.meta["gti_extension"] == "STDGTI"
+    assert ev.meta["gti_extension"] == gti_name
     assert set(ev.columns) == {"PI", "DET_ID"}
 
 
@@ -260,7 +261,7 @@ def test_template_time_round_trip(tmp_path, rxte_events):
     ev = read_events(rxte_events)
     new_t = ev.t + np.random.default_rng(0).uniform(-0.01, 0.01, len(ev))
     out = tmp_path / "t.fits"
-    write_events(out, ev, template=rxte_events, time=new_t, timesys="TDB")
+    write_events(out, ev, template=rxte_events, time=new_t, timesys="TDB", gti=ev.gti)
     assert fits.getheader(out, "XTE_SE")["MJDREFI"] == 49353
     back = read_events(out, apply_gti=False)
     # the jitter reorders a few events: read_events sorts them and says where they came from
@@ -314,6 +315,8 @@ def test_write_errors_leave_nothing(tmp_path, nicer_events):
         write_events(out, ev, extra_columns={"PULSE_PHASE": np.zeros(3)})
     with pytest.raises(XnavError, match="times given"):
         write_events(out, ev, time=np.zeros(3))
+    with pytest.raises(ValueError, match="pass gti="):
+        write_events(out, ev, template=nicer_events, time=ev.t, timesys="TDB")
     with pytest.raises(XnavError, match="does not exist"):
         write_events(tmp_path / "nodir" / "x.evt", ev)
     other = tmp_path / "other.fits"

@@ -9,7 +9,7 @@ from astropy.io import fits
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from xnav.constants import GM_EARTH_M3_S2, R_EARTH_EQ_M, TT_MINUS_TAI_S
+from xnav.constants import GM_EARTH_M3_S2, TT_MINUS_TAI_S
 from xnav.errors import XnavError
 from xnav.io.fitsutil import TimeRef
 from xnav.io.orbits import (_iso_epochs, _oem_epoch, derive_velocity, detect_format, read_orbit,
@@ -128,7 +128,7 @@ def test_fermi_ft2_from_real_positions(tmp_path, rxte_orbit):
     start = ref.from_local(tr.t, tr.mjdref)
     cols = [fits.Column("START", "D", unit="s", array=start),
             fits.Column("STOP", "D", unit="s", array=start + 60.0),
-            fits.Column("SC_POSITION", "3E" if False else "3D", unit="m", array=tr.r)]
+            fits.Column("SC_POSITION", "3D", unit="m", array=tr.r)]
     h = fits.BinTableHDU.from_columns(cols, name="SC_DATA")
     h.header.update({"MJDREFI": 51910, "MJDREFF": 7.428703703703703e-4, "TIMESYS": "TT",
                      "TELESCOP": "GLAST"})
@@ -281,7 +281,6 @@ def test_fits_and_format_errors(tmp_path, rxte_orbit):
         read_orbit(p)
     # NaN and decreasing samples
     bad = Trajectory(tr.mjdref, tr.t[:10], tr.r[:10], tr.v[:10])
-    r = bad.r.copy()
     p = _hxmt_file(tmp_path / "nan.fits", bad, ("X", "Y", "Z"), ("VX", "VY", "VZ"), "m", "m/s")
     with fits.open(p, mode="update") as h:
         h[1].data["Y"][3] = np.nan
@@ -292,7 +291,6 @@ def test_fits_and_format_errors(tmp_path, rxte_orbit):
         h[1].data["TIME"][5] = h[1].data["TIME"][2]
     with pytest.raises(XnavError, match="not increasing"):
         read_orbit(p)
-    assert r is not None
     # an event file is not an orbit file
     ev = tmp_path / "ev.fits"
     fits.HDUList([fits.PrimaryHDU(), fits.BinTableHDU.from_columns(

@@ -301,7 +301,9 @@ def read_events(path, *, apply_gti: bool = True, require_local: bool = False,
         for key in _META_KEYS:
             v = header_value(ev.header, prim, key)
             if v is not None:
-                meta[key.lower().replace("-", "_")] = v
+                name = key.lower().replace("-", "_")
+                # TSTART/TSTOP stay in the file's own time reference: say so in the name
+                meta[name + "_file" if key in ("TSTART", "TSTOP") else name] = v
         meta["telescope"] = str(meta.pop("telescop", "")).strip()
         meta["instrument"] = str(meta.pop("instrume", "")).strip()
     rows = np.arange(t.size, dtype=np.int64)
@@ -361,10 +363,10 @@ def write_events(path, events: EventList, *, template=None, time=None, timesys=N
         Keywords to set in the EVENTS header (value or (value, comment)).
     gti : (K, 2) array, optional
         GTIs to write instead of ``events.gti`` (seconds since ``events.mjdref`` in
-        ``timesys``), e.g. the barycentred GTIs.
+        ``timesys``), e.g. the barycentred GTIs. Required (ValueError otherwise) when
+        ``time`` changes the time scale of a template that has a GTI table: its TT GTIs
+        cannot be relabelled TDB.
     """
-    from astropy.io import fits
-
     path = Path(path)
     n = len(events)
     times = events.t if time is None else np.asarray(time, dtype=np.float64).ravel()
@@ -380,6 +382,10 @@ def write_events(path, events: EventList, *, template=None, time=None, timesys=N
     tref = (timeref or ("SOLARSYSTEM" if (time is not None and tsys == "TDB")
                         else events.meta.get("timeref") or "LOCAL")).upper()
     gti_out = merge_gti(events.gti if gti is None else gti)
+    if (template is not None and time is not None and gti is None
+            and tsys != events.meta.get("timesys", "TT")):
+        raise ValueError("write_events: TIME is rewritten in a new time scale; pass gti= "
+                         "with the GTIs in that scale too")
     if template is None:
         hdul = _new_hxmt_style(events, times, tsys, tref, extra, gti_out)
     else:

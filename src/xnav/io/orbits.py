@@ -10,9 +10,10 @@ Readers (``read_orbit`` detects the format from the file's content):
 * ``ft2``: Fermi FT2 (``SC_DATA``: START, SC_POSITION in m). FT2 has no velocities:
   they are the derivative of a quintic interpolating spline through the positions,
   split at gaps. On the real RXTE FPorbit (60 s samples, 480 km) this reproduces the
-  file's velocities to ~1 mm/s inside a segment and ~0.1 m/s in the first/last few
-  samples of a segment (tests/test_io_orbits.py measures it); FT2's 30 s sampling is
-  2^5 times better inside.
+  file's own velocities to 0.6 mm/s inside a segment and 1.2 mm/s at its ends
+  (tests/test_io_orbits.py measures it; the truncation error scales as h^5, so FT2's
+  30 s sampling is better still). A 1 mm/s velocity error moves a Hermite-interpolated
+  position by < h * 1 mm/s / 4 = 15 mm between 60 s samples.
 * ``sp3``: SP3-c/d text (positions km, velocities dm/s, ITRF; time system GPS, GAL,
   QZS, IRN, BDT, TAI, UTC, GLO, TT): converted to GCRS by :class:`xnav.earth.EarthOrientation`
   (velocities include the Earth-rotation term). Without V records velocities are
