@@ -214,7 +214,10 @@ def instrument_from_dict(d: dict, where: str) -> Instrument:
     except (TypeError, ValueError, KeyError) as exc:
         raise XnavError(f"{where}: bad value ({exc}); see the Instrument fields "
                         "(rates in counts/s, band_kev = [lo, hi], det_ids = [..])") from None
-    return Instrument(**d)
+    try:
+        return Instrument(**d)
+    except XnavError as exc:
+        raise XnavError(f"{where}: {exc}") from None
 
 
 def instruments_from_toml(path: str | Path) -> dict[str, Instrument]:
