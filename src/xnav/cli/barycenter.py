@@ -53,8 +53,8 @@ def main(argv=None):
     gti = barycentred_gti(chain, args.max_gap, args.grid_step, args.planets)
     m = chain.model
     header = provenance(args, chain)
-    header["RA_NOM"] = (float(np.degrees(m.ra)), "[deg] RA used for the correction (ICRS)")
-    header["DEC_NOM"] = (float(np.degrees(m.dec)), "[deg] Dec used for the correction (ICRS)")
+    header["RA_NOM"] = (float(np.degrees(m.ra)), "[deg] RA of the correction")
+    header["DEC_NOM"] = (float(np.degrees(m.dec)), "[deg] Dec of the correction")
     write_events(args.output, chain.events, template=args.events, time=chain.t_tdb,
                  timesys="TDB", timeref="SOLARSYSTEM", gti=gti, header_updates=header)
     print(f"xnav barycenter: {len(chain.events)} events corrected to the SSB (TDB) "

@@ -48,9 +48,9 @@ def candidate_folders(env=None, cwd=None) -> list[Path]:
     return unique
 
 
-def find_data(env=None, cwd=None) -> dict[str, Path]:
+def find_data(env=None, cwd=None, folders=None) -> dict[str, Path]:
     """Paths of the three RXTE files, or XnavError naming what is needed and where."""
-    tried = candidate_folders(env, cwd)
+    tried = candidate_folders(env, cwd) if folders is None else [Path(f) for f in folders]
     for base in tried:
         folder = base / FOLDER
         paths = {k: folder / v for k, v in FILES.items()}

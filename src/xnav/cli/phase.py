@@ -108,10 +108,10 @@ def timing_chain(args, name: str, *, phases: bool = True, absolute: bool = False
 def provenance(args, chain: ChainResult) -> dict:
     """Header keywords recording how the file was made."""
     return {
-        "XNAVPAR": (Path(args.par).name[:68], "pulsar ephemeris used by xnav"),
-        "XNAVORB": (Path(args.orbit).name[:68], "orbit file used by xnav"),
-        "PLEPHEM": (str(chain.ephemeris.name).upper()[:68], "JPL solar-system ephemeris"),
-        "XNAVBND": (chain.error_bound_ns, "[ns] bound on the correction interpolation error"),
+        "XNAVPAR": (Path(args.par).name[:40], "pulsar ephemeris"),
+        "XNAVORB": (Path(args.orbit).name[:40], "orbit file"),
+        "PLEPHEM": (str(chain.ephemeris.name).upper()[:40], "JPL ephemeris"),
+        "XNAVBND": (round(chain.error_bound_ns, 6), "[ns] interpolation error bound"),
     }
 
 
@@ -125,7 +125,7 @@ def main(argv=None):
 
     chain = timing_chain(args, "phase", absolute=args.absphase)
     header = provenance(args, chain)
-    header["XNAVABSP"] = (bool(args.absphase), "phases referred to the TZR arrival time")
+    header["XNAVABSP"] = (bool(args.absphase), "phase referred to TZR")
     write_events(args.output, chain.events, template=args.events,
                  extra_columns={"PULSE_PHASE": chain.phase_frac}, header_updates=header)
     print(f"xnav phase: {len(chain.events)} events phased with {chain.model.name} "

@@ -42,7 +42,7 @@ def plot_profile(profile: np.ndarray, path, *, title: str = "", htest: float | N
     lo = float(np.min(y - e))
     hi = float(np.max(y + e))
     pad = 0.05 * (hi - lo if hi > lo else 1.0)
-    ax.set_ylim(lo - pad, hi + 3 * pad)
+    ax.set_ylim(lo - pad, hi + 5 * pad)
     ax.set_xlabel("Pulse phase (cycles)")
     ax.set_ylabel("Weighted counts per bin" if weighted else "Counts per bin")
     if title:
@@ -53,6 +53,6 @@ def plot_profile(profile: np.ndarray, path, *, title: str = "", htest: float | N
     if htest is not None:
         notes.append(f"H = {htest:.1f}")
     ax.text(0.99, 0.97, "\n".join(notes), transform=ax.transAxes, ha="right", va="top",
-            fontsize=8)
+            fontsize=8, bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8})
     ax.tick_params(direction="in", top=True, right=True)
     fig.savefig(str(path), format=fmt, dpi=dpi)
