@@ -309,3 +309,37 @@ def test_sp3_errors(tmp_path, sp3_file):
     p.write_text("\n".join(lines[:22] + ["*  2018 12 24 21 56"]) + "\n")
     with pytest.raises(XnavError, match="incomplete"):
         read_orbit(p)
+
+
+def _sp3_excerpt(sp3_file, n_epochs, *, drop_v=False, timesys=None):
+    """The real SP3 file's header and first ``n_epochs`` epochs, optionally without V
+    records or with another time system in the %c line."""
+    lines = sp3_file.read_text().splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.startswith("*"))
+    head, body = lines[:first], lines[first:first + 3 * n_epochs]
+    if timesys:
+        k = next(i for i, ln in enumerate(head) if ln.startswith("%c"))
+        head[k] = head[k][:9] + timesys + head[k][12:]
+    if drop_v:
+        head[0] = head[0][:2] + "P" + head[0][3:]
+        body = [ln for ln in body if not ln.startswith("V")]
+    return "\n".join(head + body + ["EOF"]) + "\n"
+
+
+def test_sp3_without_velocities_and_time_systems(tmp_path, sp3_file):
+    """Positions only: velocities derived in ITRS then rotated agree with the file's
+    V records (converted) to 2 mm/s (60 s sampling, quintic spline, as for FPorbit);
+    a GPS header shifts the same epochs by TAI - GPS = 19 s."""
+    full = tmp_path / "full.sp3"
+    full.write_text(_sp3_excerpt(sp3_file, 200))
+    ponly = tmp_path / "p.sp3"
+    ponly.write_text(_sp3_excerpt(sp3_file, 200, drop_v=True))
+    gps = tmp_path / "gps.sp3"
+    gps.write_text(_sp3_excerpt(sp3_file, 200, timesys="GPS"))
+    a, b, g = read_orbit(full), read_orbit(ponly), read_orbit(gps)
+    assert a.t.size == b.t.size == 200
+    assert np.array_equal(a.t, b.t)
+    assert np.max(np.abs(b.r - a.r)) < 1e-6
+    assert np.linalg.norm(b.v - a.v, axis=1).max() < 2e-3
+    assert any("derived" in n for n in b.meta["notes"])
+    assert np.allclose(g.t - a.t, 19.0, rtol=0, atol=1e-9)

@@ -19,6 +19,8 @@ import pytest
 
 from xnav.io.orbits import read_orbit, write_oem
 
+pytestmark = pytest.mark.validation
+
 # Sentinel-3A: 814 km mean altitude, near-circular (e ~ 1e-3)
 SENTINEL3_RADIUS_M = (7.165e6, 7.195e6)
 
@@ -80,6 +82,7 @@ def test_sp3_velocity_consistent_with_positions(sp3_file):
     assert np.linalg.norm(r - tr.r[1:-1:2], axis=1).max() < 6.0
 
 
+@pytest.mark.slow  # Orekit's SP3 parser and EOP loading: 14 s alone, ~25 s on a busy machine
 def test_sp3_against_orekit(sp3_file, orekit):
     """xnav vs Orekit on 136 epochs spread over the 9 days.
 
