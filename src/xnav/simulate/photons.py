@@ -244,14 +244,17 @@ class PhotonStream:
                  keep_phase: bool = False, progress=None):
         """Yield the chunks' event dicts in time order (bounded memory: ~2*batch chunks)."""
         children = rng.spawn(len(self.chunks))
+        # the phase series of every chunk at once (the same floating-point operations
+        # whatever the batching, so the events are bit-identical for any threads/batch)
+        coef_all, _, f_all = self.chain.fit(self.chunks) if len(self.chunks) else (None, None, None)
         with cf.ThreadPoolExecutor(max_workers=max(threads, 1)) as pool:
             pending = []
             for s in range(0, len(self.chunks), batch):
                 sel = self.chunks[s:s + batch]
-                coef, _, f_bary = self.chain.fit(sel)
                 futs = [pool.submit(simulate_chunk, children[s + j], sel[j, 0], sel[j, 1],
-                                    coef[j], float(f_bary[j]), self.instrument, self.template,
-                                    self.noise, keep_phase) for j in range(len(sel))]
+                                    coef_all[s + j], float(f_all[s + j]), self.instrument,
+                                    self.template, self.noise, keep_phase)
+                        for j in range(len(sel))]
                 pending.append(futs)
                 if len(pending) > 1:
                     for f in pending.pop(0):
