@@ -171,6 +171,17 @@ def test_single_mjdref_parsed_from_text(tmp_path):
     assert np.max(np.abs(read_events(p3).t - a.t)) < 1e-10
 
 
+def test_fortran_strings_and_split_timezero(tmp_path):
+    """MJDREFF as a Fortran-style string ('...D-04') and TIMEZERO as TIMEZERI + TIMEZERF."""
+    t = np.array([5.0e8, 5.0e8 + 1.0])
+    h = {**FERMI, "MJDREFF": "7.428703703703703D-04", "TIMEZERI": 2, "TIMEZERF": 0.25}
+    p = _write_table(tmp_path / "f.fits", cols=[fits.Column("TIME", "D", array=t)], header=h)
+    ev = read_events(p)
+    assert ev.meta["timezero"] == 2.25
+    exact = _exact_local(float(t[0]), 2.25, 51910, "7.428703703703703e-4", ev.mjdref)
+    assert abs(float(Fraction(ev.t[0]) - exact)) < 1e-10
+
+
 @pytest.mark.parametrize("gti_name", ["STDGTI", "GTI0"])
 def test_hxmt_layout_and_gti_names(tmp_path, gti_name):
     hx = {"TELESCOP": "HXMT", "INSTRUME": "HE", "TIMESYS": "TT", "MJDREFI": 55927,

@@ -178,8 +178,7 @@ def _is_gti(hdu) -> bool:
     cls = str(hdu.header.get("HDUCLAS1", "")).upper()
     has_cols = (find_column(hdu.columns, ["START"]) is not None
                 and find_column(hdu.columns, ["STOP"]) is not None)
-    return has_cols and (name.startswith("GTI") or name.endswith("GTI") or cls == "GTI"
-                         or "GTI" in name)
+    return has_cols and ("GTI" in name or cls == "GTI")  # GTI, STDGTI, GTI0, HXMT's ...
 
 
 def _gti_hdu(hdul):
@@ -427,8 +426,12 @@ def _new_hxmt_style(events, times, tsys, tref, extra, gti_out):
          fits.Column("STOP", "D", unit="s", array=gti_out[:, 1] if gti_out.size else np.zeros(0))],
         name="GTI")
     meta = events.meta
-    tstart = float(gti_out[:, 0].min()) if gti_out.size else (float(times.min()) if n_(times) else 0.0)
-    tstop = float(gti_out[:, 1].max()) if gti_out.size else (float(times.max()) if n_(times) else 0.0)
+    if gti_out.size:
+        tstart, tstop = float(gti_out[:, 0].min()), float(gti_out[:, 1].max())
+    elif times.size:
+        tstart, tstop = float(times.min()), float(times.max())
+    else:
+        tstart = tstop = 0.0
     for hdu, cls in ((prim, None), (ev, "EVENTS"), (gt, "GTI")):
         h = hdu.header
         h["TELESCOP"] = (meta.get("telescope") or "HXMT", "mission")
@@ -445,10 +448,6 @@ def _new_hxmt_style(events, times, tsys, tref, extra, gti_out):
             h["HDUCLASS"] = "OGIP"
             h["HDUCLAS1"] = cls
     return fits.HDUList([prim, ev, gt])
-
-
-def n_(a) -> int:
-    return int(np.asarray(a).size)
 
 
 def _from_template(template, events, times, tsys, tref, extra, gti_out):

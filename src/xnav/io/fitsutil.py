@@ -77,8 +77,8 @@ def _card_text(header, key) -> str:
     """The value of a header card as written (not as astropy's float)."""
     card = header.cards[key]
     value = card.value
-    if isinstance(value, str):
-        return value.strip()
+    if isinstance(value, str):  # e.g. MJDREFF = '6.965740740740740D-04' (Fortran style)
+        return value.strip().replace("D", "E").replace("d", "e")
     image = card.image
     m = re.match(r"^.{8}= *([^/]*)", image)
     text = m.group(1).strip() if m else str(value)
@@ -150,8 +150,15 @@ def time_reference(path, hdu_header, primary_header, where: str, *,
     mjdi = int(total.to_integral_value(rounding="ROUND_FLOOR"))
     mjdf_s = float((total - mjdi) * 86400)
     try:
-        timezero = float(header_value(hdu_header, primary_header, "TIMEZERO", 0.0) or 0.0)
-    except (TypeError, ValueError):
+        if has("TIMEZERO"):
+            timezero = float(Decimal(_card_text(src("TIMEZERO"), "TIMEZERO")))
+        elif has("TIMEZERI"):  # TIMEZERO split in integer and fractional seconds
+            timezero = float(Decimal(_card_text(src("TIMEZERI"), "TIMEZERI"))
+                             + (Decimal(_card_text(src("TIMEZERF"), "TIMEZERF"))
+                                if has("TIMEZERF") else Decimal(0)))
+        else:
+            timezero = 0.0
+    except (InvalidOperation, ValueError):
         raise XnavError(f"{path}: {where}: TIMEZERO is not a number; fix the header keyword") from None
     raw_sys = header_value(hdu_header, primary_header, "TIMESYS", None)
     if raw_sys is None:
