@@ -372,7 +372,12 @@ class _Context:
         force.validate()
         self.force = force
         self.mjdref = int(mjdref)
-        self.field = GravityField.load(force.gravity_file, nmax=max(force.gravity_degree, 2))
+        # time-variable terms (EIGEN-6S: trends and annual terms from 2005) evaluated at
+        # the middle of the span: their change within days moves a LEO orbit by < 1 cm/day,
+        # while leaving them at the 2005 reference epoch would cost metres per day
+        epoch = self.mjdref + 0.5 * (t_lo + t_hi) / 86400.0
+        self.field = GravityField.load(force.gravity_file, nmax=max(force.gravity_degree, 2),
+                                       epoch_mjd=epoch)
         if force.gravity_degree > self.field.nmax:
             raise XnavError(f"{self.field.source}: gravity degree {force.gravity_degree} "
                             f"asked for, the field stops at {self.field.nmax}")
