@@ -34,7 +34,7 @@ import numpy as np
 from scipy.special import gammaln, ndtri_exp
 from scipy.stats import chi2 as _chi2
 
-_BLOCK = 1 << 15
+_BLOCK = 1 << 12
 
 
 def _as_phases(phases) -> np.ndarray:
@@ -127,8 +127,12 @@ def chi2_fold(phases, nbins: int, weights=None) -> float:
 # Fourier statistics
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, fastmath=True, cache=True)
 def _moments_kernel(ph, w, nharm, block):
+    # Per block: cos/sin of phi once, then harmonic by harmonic the recurrence
+    # c_{k+1} = c_k c_1 - s_k s_1, s_{k+1} = s_k c_1 + c_k s_1 over the block's photons
+    # (branch-free loops that vectorise; fastmath only lets the block sums reassociate,
+    # there is no error-free arithmetic here). Weights ride along in c and s.
     n = ph.size
     nblocks = (n + block - 1) // block
     part = np.zeros((nblocks, 2, nharm))
@@ -136,22 +140,32 @@ def _moments_kernel(ph, w, nharm, block):
     twopi = 2.0 * np.pi
     for b in numba.prange(nblocks):
         lo = b * block
-        hi = min(n, lo + block)
-        cs = np.zeros(nharm)
-        sn = np.zeros(nharm)
-        for i in range(lo, hi):
-            a = twopi * ph[i]
-            c1 = math.cos(a)
-            s1 = math.sin(a)
-            wi = w[i] if use_w else 1.0
-            c = c1
-            s = s1
-            for k in range(nharm):
-                cs[k] += wi * c
-                sn[k] += wi * s
-                c, s = c * c1 - s * s1, s * c1 + c * s1
-        part[b, 0, :] = cs
-        part[b, 1, :] = sn
+        m = min(n, lo + block) - lo
+        c1 = np.empty(m)
+        s1 = np.empty(m)
+        c = np.empty(m)
+        s = np.empty(m)
+        for j in range(m):
+            a = twopi * ph[lo + j]
+            c1[j] = math.cos(a)
+            s1[j] = math.sin(a)
+            wj = w[lo + j] if use_w else 1.0
+            c[j] = c1[j] * wj
+            s[j] = s1[j] * wj
+        for k in range(nharm):
+            sc = 0.0
+            ss = 0.0
+            for j in range(m):
+                sc += c[j]
+                ss += s[j]
+            part[b, 0, k] = sc
+            part[b, 1, k] = ss
+            if k + 1 < nharm:
+                for j in range(m):
+                    cj = c[j]
+                    sj = s[j]
+                    c[j] = cj * c1[j] - sj * s1[j]
+                    s[j] = sj * c1[j] + cj * s1[j]
     return part
 
 
