@@ -243,3 +243,25 @@ def test_coverage_and_barycentred_input_are_refused(real_setup):
                      np.delete(traj.v, np.s_[50:70], 0), "gappy.orb")
     with pytest.raises(XnavError, match="gap"):
         bc.spacecraft_to_tdb(np.array([traj.t[60]]), traj.mjdref, gap, model, eph)
+
+
+def test_smooth_tdb_minus_tt_matches_erfa():
+    t = np.sort(np.random.default_rng(5).uniform(0.0, 3 * 86400.0, 3000))
+    val, rate = bc.smooth_tdb_minus_tt(58000, t)
+    assert np.abs(val - tdb_minus_tt(58000, t)).max() < 1e-14  # 10 fs: far below 1 ns
+    num = (tdb_minus_tt(58000, t + 50.0) - tdb_minus_tt(58000, t - 50.0)) / 100.0
+    np.testing.assert_allclose(rate, num, rtol=0, atol=1e-15)
+
+
+def test_grid_phase_matches_per_photon_phase(real_setup):
+    """CorrectionGrid.phase (Hermite of the phase) vs model.phase at each photon's TDB."""
+    traj, model, eph = real_setup
+    t = np.sort(np.random.default_rng(9).uniform(traj.t[0], traj.t[0] + 86400.0, 20000))
+    for absolute in (False, True):
+        t_tdb, n, frac = bc.spacecraft_phases(t, traj.mjdref, traj, model, eph,
+                                              absolute=absolute)
+        n2, f2 = model.phase(traj.mjdref, t_tdb, absolute=absolute)
+        d = (n - n2) + (frac - f2)
+        # 6.6 Hz: grid bound 1.6e-11 s -> 1e-10 cycle; rounding of 1e3 cycles per step 1e-13
+        assert np.abs(d).max() < 1e-9
+        assert np.all((frac >= 0) & (frac < 1))

@@ -70,6 +70,7 @@ float64 arrays at > 1e7 photons/s with the error bound stated above.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numba
@@ -86,6 +87,7 @@ GM_SUN_SHAPIRO_M3_S2 = 1.3271244e20
 _GM_EARTH = 3.986004418e14
 DEFAULT_GRID_STEP_S = 20.0
 _DIFF_STEP_S = 10.0  # central-difference step for the slow quantities
+DTDB_STEP_S = 3600.0  # coarse grid of ERFA's TDB - TT (see smooth_tdb_minus_tt)
 
 
 # ======================================================================= delay terms
@@ -203,19 +205,24 @@ class ExactCorrection:
 
 def exact_correction(t_tt, mjdref: int, trajectory, model_or_direction, ephemeris, *,
                      planets: bool = False, parallax: bool = True,
-                     derivative: bool = False) -> ExactCorrection:
+                     derivative: bool = False, dtdb_step: float | None = None) -> ExactCorrection:
     """Exact barycentric chain at each TT time ``t_tt`` (s since integer MJD ``mjdref``).
 
     ``trajectory``: :class:`xnav.trajectory.Trajectory` (GCRS, TT); ``ephemeris``:
     :class:`xnav.solar_system.Ephemeris`. No coverage check here (see
     :func:`spacecraft_to_tdb`); times outside the trajectory raise XnavError.
+    ``dtdb_step``: evaluate ERFA's TDB - TT on a coarse grid of that step and interpolate
+    (:func:`smooth_tdb_minus_tt`, error < 1e-15 s) instead of at every time.
     """
     direction = model_or_direction if isinstance(model_or_direction, _Direction) \
         else as_direction(model_or_direction, parallax)
     t = np.ascontiguousarray(t_tt, dtype=np.float64).ravel()
     c, c2 = C_M_S, C_M_S**2
     r_sc, v_sc = trajectory.interpolate(t, mjdref=mjdref)
-    dtdb = tdb_minus_tt(mjdref, t)
+    if dtdb_step:
+        dtdb, ddtdb = smooth_tdb_minus_tt(mjdref, t, dtdb_step)
+    else:
+        dtdb, ddtdb = tdb_minus_tt(mjdref, t), None
     t_geo = t + dtdb
     _, v_e0 = ephemeris.posvel("earth", mjdref, t_geo)
     ein_sc = _dot(r_sc, v_e0) / c2
@@ -242,7 +249,8 @@ def exact_correction(t_tt, mjdref: int, trajectory, model_or_direction, ephemeri
     if not derivative:
         return out
     h = _DIFF_STEP_S
-    ddtdb = (tdb_minus_tt(mjdref, t + h) - tdb_minus_tt(mjdref, t - h)) / (2 * h)
+    if ddtdb is None:
+        ddtdb = (tdb_minus_tt(mjdref, t + h) - tdb_minus_tt(mjdref, t - h)) / (2 * h)
     a_e = (ephemeris.posvel("earth", mjdref, t_obs + h)[1]
            - ephemeris.posvel("earth", mjdref, t_obs - h)[1]) / (2 * h)
     n_dot = (direction(mjdref, t_obs + h) - direction(mjdref, t_obs - h)) / (2 * h)
@@ -279,43 +287,105 @@ def exact_tdb(t_tt, mjdref: int, trajectory, model_or_direction, ephemeris, *,
 
 
 # =============================================================== Hermite kernel
-@numba.njit(cache=True)
-def _hermite_kernel(knots, val, der, t, out):
-    """Cubic Hermite of (val, der) on ``knots`` at ``t`` (any order; fast when sorted)."""
+def hermite_coefficients(knots: np.ndarray, values: np.ndarray, derivatives: np.ndarray):
+    """Per-interval cubic ``c0 + s (c1 + s (c2 + s c3))``, s = (t - knot) / h, and 1/h."""
+    knots = np.ascontiguousarray(knots, dtype=np.float64)
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    d = np.ascontiguousarray(derivatives, dtype=np.float64)
+    h = np.diff(knots)
+    dv = v[1:] - v[:-1]
+    m0 = d[:-1] * h
+    m1 = d[1:] * h
+    coef = np.empty((h.size, 4))
+    coef[:, 0] = v[:-1]
+    coef[:, 1] = m0
+    coef[:, 2] = 3.0 * dv - 2.0 * m0 - m1
+    coef[:, 3] = m0 + m1 - 2.0 * dv
+    return coef, 1.0 / h
+
+
+@numba.njit(cache=True, inline="always")
+def _interval(knots, x, j):
+    """Index j with knots[j] <= x <= knots[j+1], starting from a hint (sorted input: O(1))."""
     k = knots.size
+    if knots[j] <= x:
+        while j + 2 < k and x > knots[j + 1]:
+            if j + 4 < k and x > knots[j + 4]:  # far ahead: binary search instead
+                break
+            j += 1
+        if x <= knots[j + 1]:
+            return j
+    lo = 0
+    hi = k - 1
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if knots[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True)
+def _poly_kernel(knots, coef, invh, t, out, add_t):
+    """out = [t +] cubic(t) on the intervals of ``knots``; returns the count of t outside."""
+    bad = 0
+    lo_k = knots[0]
+    hi_k = knots[knots.size - 1]
     j = 0
     for i in range(t.size):
         x = t[i]
-        if not (knots[j] <= x <= knots[j + 1]):
-            if j + 2 < k and knots[j + 1] <= x <= knots[j + 2]:
-                j += 1
-            else:
-                lo = 0
-                hi = k - 1
-                while hi - lo > 1:
-                    mid = (lo + hi) >> 1
-                    if knots[mid] <= x:
-                        lo = mid
-                    else:
-                        hi = mid
-                j = lo
-        h = knots[j + 1] - knots[j]
-        s = (x - knots[j]) / h
-        p0 = val[j]
-        d = val[j + 1] - p0
-        m0 = der[j] * h
-        m1 = der[j + 1] * h
-        out[i] = p0 + s * (m0 + s * ((3.0 * d - 2.0 * m0 - m1) + s * (m0 + m1 - 2.0 * d)))
-    return out
+        if not (lo_k <= x <= hi_k):
+            bad += 1
+            out[i] = np.nan
+            continue
+        j = _interval(knots, x, j)
+        s = (x - knots[j]) * invh[j]
+        y = coef[j, 0] + s * (coef[j, 1] + s * (coef[j, 2] + s * coef[j, 3]))
+        out[i] = x + y if add_t else y
+    return bad
 
 
 @numba.njit(cache=True)
-def _add_hermite_kernel(knots, val, der, t, out):
-    """out[i] = t[i] + Hermite(t[i]): the TDB times themselves, in one pass."""
-    _hermite_kernel(knots, val, der, t, out)
+def _phase_kernel(knots, n_k, coef, invh, t, n_out, f_out):
+    """Spin phase n + frac from per-interval cubics of the phase offset from the left knot.
+
+    coef[j, 0] holds the fraction at knot j, n_k[j] its integer part."""
+    bad = 0
+    lo_k = knots[0]
+    hi_k = knots[knots.size - 1]
+    j = 0
     for i in range(t.size):
-        out[i] += t[i]
-    return out
+        x = t[i]
+        if not (lo_k <= x <= hi_k):
+            bad += 1
+            n_out[i] = np.nan
+            f_out[i] = np.nan
+            continue
+        j = _interval(knots, x, j)
+        s = (x - knots[j]) * invh[j]
+        q = coef[j, 0] + s * (coef[j, 1] + s * (coef[j, 2] + s * coef[j, 3]))
+        k = math.floor(q)
+        n_out[i] = n_k[j] + k
+        f_out[i] = q - k
+    return bad
+
+
+@numba.njit(cache=True)
+def _occupancy_kernel(T, t, occ):
+    """Mark the intervals [T_i, T_i+1] that hold at least one of the times t."""
+    j = 0
+    for i in range(t.size):
+        x = t[i]
+        if T[0] <= x <= T[T.size - 1]:
+            j = _interval(T, x, j)
+            occ[j] = True
+
+
+def _raise_outside(bad, knots, t):
+    if bad:
+        raise XnavError(f"{bad} times fall outside the correction grid "
+                        f"{knots[0]:.3f}-{knots[-1]:.3f} s")
 
 
 def hermite_interpolate(knots: np.ndarray, values: np.ndarray, derivatives: np.ndarray,
@@ -324,17 +394,33 @@ def hermite_interpolate(knots: np.ndarray, values: np.ndarray, derivatives: np.n
     t = np.ascontiguousarray(t, dtype=np.float64)
     out = np.empty_like(t.ravel())
     if t.size:
-        _check_inside(knots, t)
-        _hermite_kernel(knots, np.ascontiguousarray(values, dtype=np.float64),
-                        np.ascontiguousarray(derivatives, dtype=np.float64), t.ravel(), out)
+        coef, invh = hermite_coefficients(knots, values, derivatives)
+        _raise_outside(_poly_kernel(knots, coef, invh, t.ravel(), out, False), knots, t)
     return out.reshape(t.shape)
 
 
-def _check_inside(knots, t):
-    lo, hi = float(np.min(t)), float(np.max(t))
-    if lo < knots[0] or hi > knots[-1]:
-        raise XnavError(f"times {lo:.3f}-{hi:.3f} s fall outside the correction grid "
-                        f"{knots[0]:.3f}-{knots[-1]:.3f} s")
+def smooth_tdb_minus_tt(mjdref: int, t: np.ndarray, step: float = 3600.0):
+    """TDB - TT (geocentric, ERFA dtdb) and its rate at times t, from a coarse Hermite grid.
+
+    ERFA's 787-term series costs ~20 us per call; its shortest periods are days (the
+    topocentric diurnal terms are zero at the geocentre), so a cubic Hermite on ``step``
+    = 1 h errs by < 1e-15 s (amplitude 1e-6 s at 14 d: h^4/384 w^4 A ~ 1e-16 s). The
+    coarse nodes are taken only where times are.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    cells = np.unique(np.floor(t / step))
+    nodes = np.unique(np.concatenate([cells, cells + 1.0])) * step
+    h = _DIFF_STEP_S
+    val = tdb_minus_tt(mjdref, nodes)
+    der = (tdb_minus_tt(mjdref, nodes + h) - tdb_minus_tt(mjdref, nodes - h)) / (2 * h)
+    # only adjacent nodes form valid intervals; interpolate cell by cell
+    coef, invh = hermite_coefficients(nodes, val, der)
+    idx = np.clip(np.searchsorted(nodes, t, side="right") - 1, 0, nodes.size - 2)
+    sfrac = (t - nodes[idx]) * invh[idx]
+    c = coef[idx]
+    value = c[:, 0] + sfrac * (c[:, 1] + sfrac * (c[:, 2] + sfrac * c[:, 3]))
+    rate = (c[:, 1] + sfrac * (2 * c[:, 2] + 3 * sfrac * c[:, 3])) * invh[idx]
+    return value, rate
 
 
 # ===================================================================== error bound
@@ -396,18 +482,62 @@ class CorrectionGrid:
     grid_step: float
     meta: dict = field(default_factory=dict)
 
-    def correction(self, t: np.ndarray) -> np.ndarray:
-        """D(t) = t_SSB - t_TT (s) at TT times t (s since ``mjdref``)."""
-        return hermite_interpolate(self.knots, self.value, self.rate, t)
+    def _coefficients(self):
+        if "_coef" not in self.meta:
+            self.meta["_coef"] = hermite_coefficients(self.knots, self.value, self.rate)
+        return self.meta["_coef"]
 
-    def tdb(self, t: np.ndarray) -> np.ndarray:
-        """Barycentric TDB (s since ``mjdref``) at TT times t: t + D(t), one numba pass."""
+    def _eval(self, t, add_t):
         t = np.ascontiguousarray(t, dtype=np.float64)
         out = np.empty_like(t.ravel())
         if t.size:
-            _check_inside(self.knots, t)
-            _add_hermite_kernel(self.knots, self.value, self.rate, t.ravel(), out)
+            coef, invh = self._coefficients()
+            _raise_outside(_poly_kernel(self.knots, coef, invh, t.ravel(), out, add_t),
+                           self.knots, t)
         return out.reshape(t.shape)
+
+    def correction(self, t: np.ndarray) -> np.ndarray:
+        """D(t) = t_SSB - t_TT (s) at TT times t (s since ``mjdref``)."""
+        return self._eval(t, False)
+
+    def tdb(self, t: np.ndarray) -> np.ndarray:
+        """Barycentric TDB (s since ``mjdref``) at TT times t: t + D(t), one numba pass."""
+        return self._eval(t, True)
+
+    def phase(self, model, t: np.ndarray, absolute: bool = False):
+        """Spin phase ``(n, frac)`` at TT times t, interpolated on the knots.
+
+        ``phi(t) = model.phase(t + D(t))`` is itself smooth: its Hermite interpolant on the
+        knots (slopes ``nu (1 + D')``) errs by ``nu`` times the bound on D plus the
+        spin-down curvature terms (``nu'' h^4/384``, < 1e-15 cycle) -- ~1e-8 cycle for a
+        700 Hz pulsar, 1e-10 for the Crab. The phase offset from the left knot is
+        carried in float64 (< 2e4 cycles over a 20 s step: 3e-12 cycle rounding).
+        A glitch inside the data span breaks the smoothness: then the phase is evaluated
+        per photon at the interpolated TDB instead.
+        """
+        t = np.ascontiguousarray(t, dtype=np.float64).ravel()
+        if getattr(model, "glitches", ()):
+            return model.phase(self.mjdref, self.tdb(t), absolute=absolute)
+        tb = self.knots + self.value
+        nk, fk = model.phase(self.mjdref, tb, absolute=absolute)
+        nu = model.frequency(self.mjdref, tb)
+        # phase relative to each interval's left knot, then Hermite coefficients
+        h = np.diff(self.knots)
+        dphi = (nk[1:] - nk[:-1]) + (fk[1:] - fk[:-1])
+        m0 = nu[:-1] * (1.0 + self.rate[:-1]) * h
+        m1 = nu[1:] * (1.0 + self.rate[1:]) * h
+        coef = np.empty((h.size, 4))
+        coef[:, 0] = fk[:-1]
+        coef[:, 1] = m0
+        coef[:, 2] = 3.0 * dphi - 2.0 * m0 - m1
+        coef[:, 3] = m0 + m1 - 2.0 * dphi
+        n = np.empty_like(t)
+        frac = np.empty_like(t)
+        if t.size:
+            bad = _phase_kernel(self.knots, np.ascontiguousarray(nk[:-1]), coef, 1.0 / h, t,
+                                n, frac)
+            _raise_outside(bad, self.knots, t)
+        return n, frac
 
     def parts(self, t: np.ndarray) -> dict:
         """Orbit-dependent parts at TT times t: ``sc_geometric`` = r_sc.n/c and
@@ -429,16 +559,27 @@ class CorrectionGrid:
 
 def _occupied_intervals(T: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Indices i of the orbit intervals [T_i, T_i+1] that contain at least one time."""
-    if t.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    if t.size > 1 and np.all(t[1:] >= t[:-1]):
-        pos = np.searchsorted(t, T, side="left")  # photons before each knot
-        occ = (pos[1:] - pos[:-1]) > 0
+    occ = np.zeros(max(T.size - 1, 0), dtype=np.bool_)
+    if t.size == 0 or T.size < 2:
+        return np.nonzero(occ)[0]
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    if _is_sorted(t):  # event files are time-ordered: K log N instead of N
+        pos = np.searchsorted(t, T, side="left")  # times before each knot
+        occ[:] = pos[1:] > pos[:-1]
         if t[-1] == T[-1]:
             occ[-1] = True
-        return np.nonzero(occ)[0]
-    idx = np.clip(np.searchsorted(T, t, side="right") - 1, 0, T.size - 2)
-    return np.unique(idx)
+        # a time equal to an inner knot T_i belongs to [T_i-1, T_i] as well: harmless
+    else:
+        _occupancy_kernel(np.ascontiguousarray(T), t, occ)
+    return np.nonzero(occ)[0]
+
+
+@numba.njit(cache=True)
+def _is_sorted(t):
+    for i in range(1, t.size):
+        if t[i] < t[i - 1]:
+            return False
+    return True
 
 
 def grid_knots(trajectory, mjdref: int, t: np.ndarray, grid_step: float) -> np.ndarray:
@@ -469,7 +610,8 @@ def correction_grid(t_tt, mjdref: int, trajectory, model_or_direction, ephemeris
     if knots.size < 2:
         raise XnavError("no times to correct: the event list is empty")
     ex = exact_correction(knots, mjdref, trajectory, model_or_direction, ephemeris,
-                          planets=planets, parallax=parallax, derivative=True)
+                          planets=planets, parallax=parallax, derivative=True,
+                          dtdb_step=DTDB_STEP_S)
     steps = np.diff(knots)
     h = float(steps[steps > 0].max()) if steps.size else float(grid_step)
     T = trajectory.t + float((trajectory.mjdref - int(mjdref)) * 86400)
@@ -586,18 +728,30 @@ def tdb_to_spacecraft(t_tdb, mjdref: int, trajectory, model_or_direction, epheme
 
 # ================================================================= phases
 def spacecraft_phases(events_t_tt, mjdref, trajectory, model, ephemeris, *,
-                      absolute: bool = False, **kwargs):
-    """Barycentric TDB times and spin phases ``(t_tdb, n, frac)`` of on-board photon times."""
+                      absolute: bool = False, interpolate_phase: bool = True, **kwargs):
+    """Barycentric TDB times and spin phases ``(t_tdb, n, frac)`` of on-board photon times.
+
+    With ``interpolate_phase`` (default) the phase comes from the grid
+    (:meth:`CorrectionGrid.phase`, ~1e-8 cycle at 700 Hz, 1e-10 at 30 Hz); otherwise
+    ``model.phase`` is evaluated at every photon's TDB.
+    """
     t, mjdref = _unpack_events(events_t_tt, mjdref)
-    t_tdb = spacecraft_to_tdb(t, mjdref, trajectory, model, ephemeris, **kwargs)
-    n, frac = model.phase(mjdref, t_tdb, absolute=absolute)
+    t_tdb, grid = spacecraft_to_tdb(t, mjdref, trajectory, model, ephemeris, return_grid=True,
+                                    **kwargs)
+    if grid is None:
+        return t_tdb, t_tdb.copy(), t_tdb.copy()
+    if interpolate_phase:
+        n, frac = grid.phase(model, t, absolute=absolute)
+    else:
+        n, frac = model.phase(mjdref, t_tdb, absolute=absolute)
     return t_tdb, n, frac
 
 
 __all__ = [
     "roemer_delay", "parallax_delay", "einstein_delay", "observer_einstein_delay",
     "shapiro_delay", "exact_correction", "exact_tdb", "ExactCorrection", "CorrectionGrid",
-    "correction_grid", "grid_knots", "hermite_interpolate", "interpolation_error_bound",
+    "correction_grid", "grid_knots", "hermite_interpolate", "hermite_coefficients",
+    "smooth_tdb_minus_tt", "interpolation_error_bound",
     "fourth_derivative_two_body", "spacecraft_to_tdb", "tdb_to_spacecraft",
     "spacecraft_phases", "check_local_times", "as_direction",
 ]
