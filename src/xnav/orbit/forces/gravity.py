@@ -45,9 +45,18 @@ EIGEN-6S gives, to degree 50, G(t) = gfct + trnd (t - t0) + sum_p [acos_p cos(2 
 + asin_p sin(2 pi (t - t0)/p)] with t in Julian years (365.25 d) from t0 = 2005-01-01 and
 p = 1 and 0.5 years. ``load(epoch_mjd=...)`` applies them at that epoch (Orekit does the
 same at each date). ``epoch_mjd=None`` keeps the static part at t0 (the ``gfct`` values).
-What the static choice costs: at 2017-09 the largest change is in C20 (trend -1.26e-11/yr
-over 12.7 yr plus the annual/semi-annual terms, ~2e-10 in all) giving ~5e-9 m/s^2 at
-700 km, which grows to metres along-track in a day: pass the epoch of the data.
+What the static choice costs: between the t0 values and 2017-09-01 the coefficients
+differ by up to 2.7e-10 (C20: trend -1.26e-11/yr over 12.7 yr plus the annual and
+semi-annual terms), which changes the acceleration at 7000 km by 3e-8 m/s^2 (measured),
+i.e. metres along-track within a day: pass the epoch of the data. Orekit counts t0 from
+noon (12:00 TT) of the yyyymmdd date, xnav from 00:00; that half day moves the
+coefficients by < 2e-12 (see the validation tests).
+
+Speed (one core, 70x70, numba, measured by ``benchmarks/bench_gravity.py``): ~12-16 us
+per acceleration, ~35 us with the gradient. The harmonics are filled degree by degree,
+orders innermost, so that the loops vectorise instead of waiting on the latency of the
+three-term recursion; ``fastmath`` is limited to contraction and reassociation (no
+``nnan``/``ninf``), which changes results at the 1e-16 level only.
 """
 
 from __future__ import annotations
@@ -67,10 +76,13 @@ DATA_DIR = Path(__file__).resolve().parents[2] / "data"
 DEFAULT_FIELD = DATA_DIR / "eigen6s_n70.gfc"
 
 JULIAN_YEAR_DAYS = 365.25
+# fused multiply-add and reassociation let LLVM vectorise the sums; no "nnan"/"ninf", so
+# NaN inputs still propagate to the output
+_FM = {"contract", "reassoc"}
 
 
 # ----------------------------------------------------------------------------- kernel
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def _sqrt_table(n):
     sq = np.empty(n)
     isq = np.empty(n)
@@ -82,9 +94,14 @@ def _sqrt_table(n):
     return sq, isq
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def _harmonics(x, y, z, radius, ndeg, mord, sq, isq, V, W):
-    """Fill V[m, n], W[m, n] (normalised solid harmonics) for n <= ndeg, m <= min(n, mord)."""
+    """Fill V[n, m], W[n, m] (normalised solid harmonics) for n <= ndeg, m <= min(n, mord).
+
+    Degree by degree: the orders of one degree are independent of each other, so the
+    inner loop over m vectorises (a loop along n would be bound by the latency of the
+    three-term recursion).
+    """
     r2 = x * x + y * y + z * z
     rho = radius / r2
     x0 = x * rho
@@ -93,73 +110,89 @@ def _harmonics(x, y, z, radius, ndeg, mord, sq, isq, V, W):
     rho2 = radius * rho
     V[0, 0] = radius / math.sqrt(r2)
     W[0, 0] = 0.0
-    for m in range(0, mord + 1):
-        if m > 0:
-            if m == 1:
-                c = sq[3]
-            else:
-                c = sq[2 * m + 1] * isq[2 * m]
-            vp = V[m - 1, m - 1]
-            wp = W[m - 1, m - 1]
-            V[m, m] = c * (x0 * vp - y0 * wp)
-            W[m, m] = c * (x0 * wp + y0 * vp)
-        if m + 1 <= ndeg:
-            a = sq[2 * m + 3]
-            V[m, m + 1] = a * z0 * V[m, m]
-            W[m, m + 1] = a * z0 * W[m, m]
-        for n in range(m + 2, ndeg + 1):
-            inm = isq[n - m] * isq[n + m] * sq[2 * n + 1]
-            a = sq[2 * n - 1] * inm * z0
-            b = sq[n + m - 1] * sq[n - m - 1] * isq[2 * n - 3] * inm * rho2
-            V[m, n] = a * V[m, n - 1] - b * V[m, n - 2]
-            W[m, n] = a * W[m, n - 1] - b * W[m, n - 2]
+    for n in range(1, ndeg + 1):
+        s2n1 = sq[2 * n + 1]
+        a0 = s2n1 * sq[2 * n - 1] * z0
+        b0 = s2n1 * isq[2 * n - 3] * rho2 if n >= 2 else 0.0
+        for m in range(0, min(n - 2, mord) + 1):
+            inm = isq[n - m] * isq[n + m]
+            a = a0 * inm
+            b = b0 * sq[n + m - 1] * sq[n - m - 1] * inm
+            V[n, m] = a * V[n - 1, m] - b * V[n - 2, m]
+            W[n, m] = a * W[n - 1, m] - b * W[n - 2, m]
+        m = n - 1
+        if m <= mord:
+            a = s2n1 * z0
+            V[n, m] = a * V[n - 1, m]
+            W[n, m] = a * W[n - 1, m]
+        if n <= mord:
+            c = sq[3] if n == 1 else s2n1 * isq[2 * n]
+            vp = V[n - 1, n - 1]
+            wp = W[n - 1, n - 1]
+            V[n, n] = c * (x0 * vp - y0 * wp)
+            W[n, n] = c * (x0 * wp + y0 * vp)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def _accel_core(r, gm, radius, C, S, nmax, mmax, sq, isq, V, W):
     mmax = min(mmax, nmax)
     _harmonics(r[0], r[1], r[2], radius, nmax + 1, mmax + 1, sq, isq, V, W)
     return _accel_core_filled(gm, radius, C, S, nmax, mmax, sq, V, W, isq)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def _accel_core_filled(gm, radius, C, S, nmax, mmax, sq, V, W, isq):
+    # degree by degree from the highest (small terms first), orders inner (contiguous)
     ax = 0.0
     ay = 0.0
     az = 0.0
-    # sum from the highest degree down: the small terms first
     for n in range(nmax, -1, -1):
         q = sq[2 * n + 1] * isq[2 * n + 3]  # sqrt((2n+1)/(2n+3))
-        # m = 0
-        c = C[n, 0]
+        Vn = V[n + 1]
+        Wn = W[n + 1]
+        Cn = C[n]
+        Sn = S[n]
+        # m = 0 (S_n0 = 0; N_n0 lacks the sqrt(2) of the other orders)
+        c = Cn[0]
         f1 = q * sq[n + 2] * sq[n + 1] * isq[2]
-        ax -= c * f1 * V[1, n + 1]
-        ay -= c * f1 * W[1, n + 1]
-        az -= c * q * (n + 1) * V[0, n + 1]
-        for m in range(1, min(n, mmax) + 1):
-            c = C[n, m]
-            s = S[n, m]
+        sx = -2.0 * c * f1 * Vn[1]
+        sy = -2.0 * c * f1 * Wn[1]
+        sz = -c * q * (n + 1) * Vn[0]
+        if n >= 1 and mmax >= 1:
+            # m = 1: its (m - 1) = 0 terms carry the extra sqrt(2)
+            c = Cn[1]
+            s = Sn[1]
+            f1 = q * sq[n + 3] * sq[n + 2]
+            fm = q * sq[n + 1] * sq[n] * sq[2]
+            f0 = q * sq[n + 2] * sq[n]
+            sx += f1 * (-c * Vn[2] - s * Wn[2]) + fm * (c * Vn[0] + s * Wn[0])
+            sy += f1 * (-c * Wn[2] + s * Vn[2]) + fm * (-c * Wn[0] + s * Vn[0])
+            sz -= f0 * (c * Vn[1] + s * Wn[1])
+        for m in range(2, min(n, mmax) + 1):
+            c = Cn[m]
+            s = Sn[m]
             f1 = q * sq[n + m + 2] * sq[n + m + 1]
             fm = q * sq[n - m + 2] * sq[n - m + 1]
-            if m == 1:
-                fm *= sq[2]
             f0 = q * sq[n + m + 1] * sq[n - m + 1]
-            vp = V[m + 1, n + 1]
-            wp = W[m + 1, n + 1]
-            vm = V[m - 1, n + 1]
-            wm = W[m - 1, n + 1]
-            ax += 0.5 * (f1 * (-c * vp - s * wp) + fm * (c * vm + s * wm))
-            ay += 0.5 * (f1 * (-c * wp + s * vp) + fm * (-c * wm + s * vm))
-            az -= f0 * (c * V[m, n + 1] + s * W[m, n + 1])
+            vp = Vn[m + 1]
+            wp = Wn[m + 1]
+            vm = Vn[m - 1]
+            wm = Wn[m - 1]
+            sx += f1 * (-c * vp - s * wp) + fm * (c * vm + s * wm)
+            sy += f1 * (-c * wp + s * vp) + fm * (-c * wm + s * vm)
+            sz -= f0 * (c * Vn[m] + s * Wn[m])
+        ax += sx
+        ay += sy
+        az += sz
     k = gm / (radius * radius)
     out = np.empty(3)
-    out[0] = k * ax
-    out[1] = k * ay
+    out[0] = 0.5 * k * ax
+    out[1] = 0.5 * k * ay
     out[2] = k * az
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def accel_itrs(r, gm, radius, C, S, nmax, mmax):
     """Gravity acceleration (m/s^2, central term included) at ITRS position ``r`` (m).
 
@@ -172,7 +205,7 @@ def accel_itrs(r, gm, radius, C, S, nmax, mmax):
     return _accel_core(r, gm, radius, C, S, nmax, mmax, sq, isq, V, W)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def accel_itrs_many(r, gm, radius, C, S, nmax, mmax):
     """:func:`accel_itrs` at each row of ``r`` (N, 3); returns (N, 3)."""
     sq, isq = _sqrt_table(2 * nmax + 8)
@@ -184,7 +217,7 @@ def accel_itrs_many(r, gm, radius, C, S, nmax, mmax):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def accel_and_gradient_itrs(r, gm, radius, C, S, nmax, mmax):
     """Acceleration (3,) m/s^2 and its gradient d a_i / d r_j (3, 3) in 1/s^2, ITRS.
 
@@ -212,9 +245,9 @@ def accel_and_gradient_itrs(r, gm, radius, C, S, nmax, mmax):
             a1 = sq[n + m + 1] * sq[n + m + 2]
             b1 = sq[n - m + 1] * sq[n - m + 2]
             half = 1.0 if m > 0 else isq[2]
-            zp2 = complex(V[m + 2, n + 2], W[m + 2, n + 2])
-            zp1 = complex(V[m + 1, n + 2], W[m + 1, n + 2])
-            z0 = complex(V[m, n + 2], W[m, n + 2])
+            zp2 = complex(V[n + 2, m + 2], W[n + 2, m + 2])
+            zp1 = complex(V[n + 2, m + 1], W[n + 2, m + 1])
+            z0 = complex(V[n + 2, m], W[n + 2, m])
             gpp += cs * (half * q2 * a1 * sq[n + m + 3] * sq[n + m + 4]) * zp2
             gpm -= cs * (q2 * a1 * b1) * z0
             gpz += cs * (half * q2 * a1 * sq[n + m + 3] * sq[n - m + 1]) * zp1
@@ -222,19 +255,19 @@ def accel_and_gradient_itrs(r, gm, radius, C, S, nmax, mmax):
                 f = q2 * b1 * sq[n - m + 3] * sq[n - m + 4]
                 if m == 2:
                     f *= sq[2]
-                gmm += cs * f * complex(V[m - 2, n + 2], W[m - 2, n + 2])
+                gmm += cs * f * complex(V[n + 2, m - 2], W[n + 2, m - 2])
                 gmz -= cs * (q2 * sq[n + m + 1] * sq[n - m + 1] * sq[n - m + 2]
-                             * sq[n - m + 3]) * complex(V[m - 1, n + 2], W[m - 1, n + 2])
+                             * sq[n - m + 3]) * complex(V[n + 2, m - 1], W[n + 2, m - 1])
             elif m == 1:
-                z1c = complex(V[1, n + 2], -W[1, n + 2])
+                z1c = complex(V[n + 2, 1], -W[n + 2, 1])
                 gmm -= cs * (q2 * sq[n + 2] * sq[n + 3] * sq[n] * sq[n + 1]) * z1c
                 gmz -= cs * (q2 * (n + 2) * sq[n] * sq[n + 1]
-                             * sq[2]) * complex(V[0, n + 2], W[0, n + 2])
+                             * sq[2]) * complex(V[n + 2, 0], W[n + 2, 0])
             else:
                 gmm += cs * (q2 * isq[2] * sq[n + 1] * sq[n + 2] * sq[n + 3] * sq[n + 4]) \
-                    * complex(V[2, n + 2], -W[2, n + 2])
+                    * complex(V[n + 2, 2], -W[n + 2, 2])
                 gmz += cs * (q2 * isq[2] * (n + 1) * sq[n + 2] * sq[n + 3]) \
-                    * complex(V[1, n + 2], -W[1, n + 2])
+                    * complex(V[n + 2, 1], -W[n + 2, 1])
     k = gm / (radius * radius * radius)
     G = np.empty((3, 3))
     G[0, 0] = k * 0.25 * (gpp.real + 2.0 * gpm.real + gmm.real)
@@ -246,7 +279,7 @@ def accel_and_gradient_itrs(r, gm, radius, C, S, nmax, mmax):
     return acc, G
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FM)
 def accel_and_gradient_itrs_many(r, gm, radius, C, S, nmax, mmax):
     """:func:`accel_and_gradient_itrs` for each row of ``r`` (N, 3): (N, 3) and (N, 3, 3)."""
     a = np.empty((r.shape[0], 3))
