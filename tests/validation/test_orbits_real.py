@@ -42,6 +42,15 @@ def orekit():
     return True
 
 
+@pytest.fixture(scope="module")
+def sentinel():
+    """The real Sentinel-3A SP3 file read once by xnav (3 s: 13,109 epochs, 9-day EOP grid)."""
+    from tests.conftest import shared_file
+
+    path = shared_file("sp3", "ssas3a20.b18358.e19003.DG_.sp3")
+    return path, read_orbit(path)
+
+
 def _tt_reference(mjdref):
     from org.orekit.time import AbsoluteDate, DateComponents, TimeScalesFactory
 
@@ -49,8 +58,8 @@ def _tt_reference(mjdref):
                         TimeScalesFactory.getTT())
 
 
-def test_sp3_radius_and_timescale(sp3_file):
-    tr = read_orbit(sp3_file)
+def test_sp3_radius_and_timescale(sentinel):
+    _, tr = sentinel
     assert tr.t.size == 13109  # 9.1 days at 60 s
     assert np.allclose(np.diff(tr.t), 60.0)
     assert tr.mjdref == 58476
@@ -60,14 +69,14 @@ def test_sp3_radius_and_timescale(sp3_file):
     assert SENTINEL3_RADIUS_M[0] < radius.min() and radius.max() < SENTINEL3_RADIUS_M[1]
 
 
-def test_sp3_velocity_consistent_with_positions(sp3_file):
+def test_sp3_velocity_consistent_with_positions(sentinel):
     """8th-order central differences of GCRS positions (60 s) vs the GCRS velocities.
 
     Truncation error of the stencil ~ h^8 w^9 r / 630 = 1e-8 m/s; the positions' 1 mm
     rounding gives ~2e-5 m/s. Measured 6e-5 m/s max; the bound 1 mm/s would still catch a
     1e-7 relative error in the rotation rate (a dropped Earth-rotation term is 500 m/s).
     """
-    tr = read_orbit(sp3_file)
+    _, tr = sentinel
     c = np.array([1 / 280, -4 / 105, 1 / 5, -4 / 5, 0.0, 4 / 5, -1 / 5, 4 / 105, -1 / 280])
     k = np.arange(4, tr.t.size - 4)
     fd = sum(c[j] * tr.r[k + j - 4] for j in range(9)) / 60.0
@@ -82,9 +91,22 @@ def test_sp3_velocity_consistent_with_positions(sp3_file):
     assert np.linalg.norm(r - tr.r[1:-1:2], axis=1).max() < 6.0
 
 
-@pytest.mark.slow  # Orekit's SP3 parser and EOP loading: 14 s alone, ~25 s on a busy machine
-def test_sp3_against_orekit(sp3_file, orekit):
-    """xnav vs Orekit on 136 epochs spread over the 9 days.
+def _sp3_subsampled(sp3_file, path, step):
+    """Every ``step``-th epoch of the real SP3 file, header counts and interval patched
+    (Orekit's SP3 parser takes ~1 ms per epoch: the whole file would cost 12 s)."""
+    lines = sp3_file.read_text().splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.startswith("*"))
+    head, body = lines[:first], lines[first:]
+    epochs = [body[i:i + 3] for i in range(0, len(body) - 2, 3) if body[i].startswith("*")]
+    keep = epochs[::step]
+    head[0] = head[0][:32] + f"{len(keep):7d}" + head[0][39:]
+    head[1] = head[1][:24] + f"{60.0 * step:14.8f}" + head[1][38:]
+    path.write_text("\n".join(head + [ln for e in keep for ln in e] + ["EOF"]) + "\n")
+    return path
+
+
+def test_sp3_against_orekit(tmp_path, sentinel, orekit):
+    """xnav vs Orekit (its SP3 parser, its ITRF -> GCRF) on every 97th epoch, over 9 days.
 
     Measured: times identical, positions 9 mm median / 3.2 cm max (Orekit's simple-EOP
     ITRF; 5.7 cm with its tidal EOP corrections), velocities 4e-5 m/s. The difference
@@ -97,16 +119,19 @@ def test_sp3_against_orekit(sp3_file, orekit):
     from org.orekit.frames import FramesFactory
     from org.orekit.utils import IERSConventions
 
-    tr = read_orbit(sp3_file)
-    sp3 = SP3Parser().parse(DataSource(str(sp3_file)))
-    coords = sp3.getSatellites().get("L74").getSegments().get(0).getCoordinates()
-    assert coords.size() == tr.t.size
+    step = 97
+    sp3_file, tr = sentinel
+    sub = _sp3_subsampled(sp3_file, tmp_path / "sub.sp3", step)
+    coords = SP3Parser().parse(DataSource(str(sub))).getSatellites().get("L74") \
+        .getSegments().get(0).getCoordinates()
+    idx = np.arange(0, tr.t.size, step)
+    assert coords.size() == idx.size
     ref = _tt_reference(tr.mjdref)
     gcrf = FramesFactory.getGCRF()
     itrf = FramesFactory.getITRF(IERSConventions.IERS_2010, True)
     dt, dr, dv = [], [], []
-    for i in range(0, tr.t.size, 97):
-        c = coords.get(i)
+    for j, i in enumerate(idx):
+        c = coords.get(j)
         pv = itrf.getTransformTo(gcrf, c.getDate()).transformPVCoordinates(c)
         p, v = pv.getPosition(), pv.getVelocity()
         dt.append(c.getDate().durationFrom(ref) - tr.t[i])
@@ -137,3 +162,48 @@ def test_oem_written_by_xnav_read_by_orekit(tmp_path, rxte_orbit, orekit):
         p, v = c.getPosition(), c.getVelocity()
         assert np.allclose([p.getX(), p.getY(), p.getZ()], tr.r[i], rtol=0, atol=1e-6)
         assert np.allclose([v.getX(), v.getY(), v.getZ()], tr.v[i], rtol=0, atol=1e-9)
+
+
+def test_oem_written_by_orekit_read_by_xnav(tmp_path, sp3_file, orekit):
+    """Orekit turns (2 h of) the real SP3 into a CCSDS OEM 3.0 in ITRF2014 and UTC; xnav
+    reads that OEM (UTC -> TT, km -> m, ITRF -> GCRS) and finds the states it reads from
+    the SP3 itself: same epochs to 1 ns, positions to 1 um (Orekit writes mm decimals of
+    km: exact), velocities to 1e-6 m/s."""
+    from java.lang import StringBuilder
+    from org.orekit.data import DataSource
+    from org.orekit.files.ccsds.definitions import BodyFacade, CenterName, FrameFacade, TimeSystem
+    from org.orekit.files.ccsds.ndm import WriterBuilder
+    from org.orekit.files.ccsds.ndm.odm import OdmHeader
+    from org.orekit.files.ccsds.ndm.odm.oem import EphemerisOemWriter, OemMetadata
+    from org.orekit.files.ccsds.utils import FileFormat
+    from org.orekit.files.sp3 import SP3Parser
+    from org.orekit.frames import FramesFactory
+    from org.orekit.utils import IERSConventions
+
+    lines = sp3_file.read_text().splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.startswith("*"))
+    n = 120
+    head = lines[:first]
+    head[0] = head[0][:32] + f"{n:7d}" + head[0][39:]  # the epoch count of the excerpt
+    excerpt = tmp_path / "excerpt.sp3"
+    excerpt.write_text("\n".join(head + lines[first:first + 3 * n] + ["EOF"]) + "\n")
+    sp3 = SP3Parser().parse(DataSource(str(excerpt)))
+    meta = OemMetadata(1)
+    meta.setTimeSystem(TimeSystem.UTC)
+    meta.setObjectID("L74")
+    meta.setObjectName("SENTINEL-3A")
+    meta.setCenter(BodyFacade.create(CenterName.EARTH))
+    meta.setReferenceFrame(FrameFacade.map(FramesFactory.getITRF(IERSConventions.IERS_2010, True)))
+    writer = EphemerisOemWriter(WriterBuilder().buildOemWriter(), OdmHeader(), meta,
+                                FileFormat.KVN, "sentinel", 0.0, 60)
+    text = StringBuilder()
+    writer.write(text, sp3)
+    oem = tmp_path / "orekit.oem"
+    oem.write_text(str(text.toString()))
+    assert "CCSDS_OEM_VERS" in oem.read_text() and "ITRF" in oem.read_text()
+    got = read_orbit(oem)
+    ref = read_orbit(excerpt)
+    assert got.mjdref == ref.mjdref and got.t.size == n
+    assert np.max(np.abs(got.t - ref.t)) < 1e-9
+    assert np.max(np.abs(got.r - ref.r)) < 1e-6
+    assert np.max(np.abs(got.v - ref.v)) < 1e-6
