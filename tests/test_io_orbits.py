@@ -279,6 +279,15 @@ def test_fits_and_format_errors(tmp_path, rxte_orbit):
     p = _hxmt_file(tmp_path / "unit.fits", tr, ("X", "Y", "Z"), ("VX", "VY", "VZ"), "furlong", "m/s")
     with pytest.raises(XnavError, match="unit 'furlong'"):
         read_orbit(p)
+    # km values labelled m
+    p = _hxmt_file(tmp_path / "kmm.fits", tr, ("X", "Y", "Z"), ("VX", "VY", "VZ"), "km", "m/s")
+    with fits.open(p, mode="update") as h:
+        h[1].columns["X"].unit = "m"
+        h[1].header["TUNIT2"] = "m"
+        h[1].header["TUNIT3"] = "m"
+        h[1].header["TUNIT4"] = "m"
+    with pytest.raises(XnavError, match="inside the Earth.*row 1"):
+        read_orbit(p)
     # NaN and decreasing samples
     bad = Trajectory(tr.mjdref, tr.t[:10], tr.r[:10], tr.v[:10])
     p = _hxmt_file(tmp_path / "nan.fits", bad, ("X", "Y", "Z"), ("VX", "VY", "VZ"), "m", "m/s")

@@ -16,6 +16,11 @@ Writing (:func:`write_events`) either copies a template file and replaces or add
 columns (TIME in TDB, PULSE_PHASE...), keeping the template's own MJDREF, or writes an
 Insight-HXMT-style file (primary + EVENTS + GTI) whose MJDREF is the event list's own
 integer day, so that write -> read is exact to far below 1 ns.
+
+Why hand-written: astropy reads the tables, but the event readers of PINT and Stingray
+turn TIME into float MJDs or keep seconds since the mission's MJDREF (60-120 ns steps
+for RXTE and Fermi), the loss this module exists to avoid, and neither writes a
+template's HDUs back with replaced columns.
 """
 
 from __future__ import annotations

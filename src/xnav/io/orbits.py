@@ -50,6 +50,8 @@ from xnav.time import convert_to_tt, tdb_to_tt
 from xnav.trajectory import DEFAULT_MAX_GAP_S, Trajectory
 
 FORMATS = ("fporbit", "hxmt", "ft2", "sp3", "oem")
+#: Below the polar radius (6357 km) less a margin: a sample this low is not an orbit.
+MIN_RADIUS_M = 6.2e6
 
 _POS_SETS = (("X", "Y", "Z"), ("X_J2000", "Y_J2000", "Z_J2000"), ("POS_X", "POS_Y", "POS_Z"),
              ("XPOS", "YPOS", "ZPOS"))
@@ -136,6 +138,13 @@ def _checked(path, t, r, v, what: str):
         k = int(np.argmax(bad))
         raise XnavError(f"{path}: {what}: {int(bad.sum())} samples have NaN or infinite time, "
                         f"position or velocity (first at row {k + 1}); remove them from the file")
+    radius = np.linalg.norm(r, axis=1)
+    low = radius < MIN_RADIUS_M
+    if np.any(low):
+        k = int(np.argmax(low))
+        raise XnavError(f"{path}: {what}: {int(low.sum())} samples lie inside the Earth "
+                        f"(|r| = {radius[k]:.4g} m at row {k + 1}): invalid samples, or positions "
+                        "in km labelled m; fix the units (TUNIT) or remove those rows")
     dt = np.diff(t)
     if np.any(dt < 0):
         k = int(np.argmax(dt < 0))
