@@ -23,6 +23,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
+from xnav import profile
 from xnav.constants import TDB0_S
 from xnav.io.par import UnmodelledParameterWarning, read_par
 from xnav.time import configure_astropy_offline
@@ -34,9 +35,15 @@ PINT_TCB = (1 - 1 / (Decimal("1.55051979176e-8") + 1), 0.0)
 PHASE_TOL = 1e-9  # cycles: 33 ps at 30 Hz, 0.15 ns at 6.6 Hz, 10 ns at 0.096 Hz
 
 
+def _no_network(*args, **kwargs):
+    raise AssertionError(f"PINT tried to download something: {args[:1]}")
+
+
 @pytest.fixture(scope="module")
 def pint_env():
     pytest.importorskip("pint")
+    import urllib.request
+
     import skyfield_data
     from astropy.utils.data import conf as data_conf
 
@@ -48,7 +55,9 @@ def pint_env():
     bsp = os.path.join(os.path.dirname(skyfield_data.__file__), "data", "de421.bsp")
     if not os.path.exists(bsp):
         pytest.skip(f"{bsp} absent (skyfield-data)")
-    with data_conf.set_temp("allow_internet", False):
+    # any download attempt (astropy's or PINT's own urllib calls) fails the test
+    with data_conf.set_temp("allow_internet", False), pytest.MonkeyPatch.context() as mp:
+        mp.setattr(urllib.request, "urlopen", _no_network)
         sse.load_kernel("de421", path=bsp)
         yield
 
@@ -214,3 +223,53 @@ def test_direction_against_pint(pint_env, tmp_path, which):
     # 1e-13 rad moves a Roemer delay (<= 500 s) by 0.05 ps: far below any photon timing;
     # the measured agreement is ~1e-16 rad (1e-15 for 0.6"/yr over 33 yr)
     assert np.max(np.linalg.norm(np.cross(want, got), axis=1)) < 1e-13
+
+
+def test_b1509_real_photons_phase_and_htest(pint_env, rxte_par, rxte_events, rxte_orbit, tmp_path):
+    """Real RXTE photons of MJD 55576.640-55576.645 barycentred by PINT (FPorbit, DE421).
+
+    Our phases of PINT's barycentric times agree with PINT's own (WAVE-free model) to
+    1e-8 cycles: the barycentric times pass through PINT's long-double MJDs (0.6 ns
+    steps, 4e-9 cycles at 6.6 Hz), which bounds the comparison. The H-test of our phases
+    reproduces the reference figure 87.50 (PINT 1.1.8, ../shared/data/README.md) within
+    0.5 %: the WAVE terms we do not model shift these 432 s of phases by a constant
+    0.117 cycles (drift 2e-5 cycles), which the H-test does not see.
+    """
+    from pint import eventstats
+    from pint.event_toas import get_event_TOAs
+    from pint.observatory.satellite_obs import get_satellite_observatory
+
+    get_satellite_observatory("xte", str(rxte_orbit), overwrite=True, apply_gps2utc=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ts = get_event_TOAs(str(rxte_events), "xte", minmjd=55576.640, maxmjd=55576.645,
+                            ephem="de421", include_bipm=False, planets=False)
+    assert len(ts) > 3000
+    clean = tmp_path / "b1509_nowave.par"
+    clean.write_text("".join(line for line in open(rxte_par) if not line.startswith("WAVE")))
+    theirs = pint_model(clean)
+    t_bary = ts.table["tdbld"] - np.asarray(theirs.delay(ts).to_value("s"), dtype=np.longdouble) / 86400
+    day = int(np.floor(t_bary.min()))
+    sec = np.asarray((t_bary - day) * 86400, dtype=np.float64)
+    ours = read_quiet(rxte_par)
+    n, f = ours.phase(day, sec, absolute=True)
+    ph = theirs.phase(ts, abs_phase=True)
+    d = (n - np.asarray(ph.int.value, float)) + (f - np.asarray(ph.frac.value, float))
+    assert np.max(np.abs(d)) < 1e-8
+    h, m = profile.htest(f)
+    assert h == pytest.approx(87.50, rel=5e-3)
+    assert h == pytest.approx(eventstats.hm(f), rel=1e-10)
+
+
+def test_glitch_phase_against_pint(pint_env, rxte_par, tmp_path):
+    # B1509's F terms plus a synthetic glitch with every TEMPO2 term (step, dF0, dF1,
+    # dF2, decaying dF0): PINT's Glitch component is the reference formula.
+    par = tmp_path / "glitch.par"
+    lines = [line for line in open(rxte_par) if not line.startswith("WAVE")]
+    lines += ["GLEP_1 55300.25\n", "GLPH_1 0.3\n", "GLF0_1 2.5e-7\n", "GLF1_1 -3e-16\n",
+              "GLF2_1 1e-25\n", "GLF0D_1 4e-7\n", "GLTD_1 12.5\n"]
+    par.write_text("".join(lines))
+    ours = read_quiet(par)
+    assert len(ours.glitches) == 1
+    worst, _ = compare_spin_phase(ours, pint_model(par))
+    assert worst < PHASE_TOL
