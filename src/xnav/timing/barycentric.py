@@ -58,14 +58,21 @@ quantities TDB - TT, the Earth's acceleration and the proper-motion rate of ``n`
 Inverse: :func:`tdb_to_spacecraft` solves ``t + D(t) = t_SSB`` by Newton iteration on the
 same interpolant (converges to rounding in 2-3 passes; a hard cap fails loudly).
 
+Phases: :meth:`CorrectionGrid.phase` interpolates the spin phase ``phi(t_TT) =
+model.phase(t_TT + D)`` on the same knots (slopes ``nu (1 + D')``), an error of ``nu``
+times the bound on D (1e-10 cycle for PSR B1509, 1e-8 for a 700 Hz pulsar); with a
+glitch in the model it falls back to ``model.phase`` per photon.
+:func:`spacecraft_phases` does correction + phase in one call.
+
 For SEPO, :class:`CorrectionGrid` keeps the parts that a candidate orbit changes (the
 spacecraft light time ``r_sc . n / c`` and ``r_sc . v_E / c^2``) and the direction and
 Earth velocity at the knots, so an engine can replace those parts without recomputing
 the rest.
 
 Why hand-written and not PINT: PINT computes the same chain with astropy Quantities,
-longdouble and spline-interpolated orbits at ~1e3 photons/s; here it runs on plain
-float64 arrays at > 1e7 photons/s with the error bound stated above.
+longdouble and spline-interpolated orbits at ~7e2 photons/s; here it runs on plain
+float64 arrays at > 1e7 photons/s on one core (benchmarks/bench_barycentric.py) with the
+error bound stated above, and agrees with PINT to < 0.5 ns on real RXTE and NICER data.
 """
 
 from __future__ import annotations
