@@ -163,10 +163,13 @@ def test_write_orbit_fits_round_trip(tmp_path, rxte_orbit):
     h = fits.getheader(p, "Orbit")
     assert h["TIMESYS"] == "TT" and h["MJDREFI"] == tr.mjdref and h["TUNIT2"] == "m"
     # with Insight-HXMT's own MJDREF: TIME ~ 2e8 s steps in 3e-8 s
-    p2 = write_orbit_fits(tmp_path / "o2.fits", tr, mjdref_file=55927.00076601852)
-    back2 = read_orbit(p2)
-    assert back2.mjdref == tr.mjdref
-    assert np.max(np.abs(back2.t - tr.t)) < 1e-7
+    for ref in ("55927.00076601852", 55927.00076601852, (55927, 0.00076601852)):
+        p2 = write_orbit_fits(tmp_path / "o2.fits", tr, mjdref_file=ref)
+        h2 = fits.getheader(p2, "Orbit")
+        assert h2["MJDREFI"] == 55927 and abs(h2["MJDREFF"] - 0.00076601852) < 1e-15
+        back2 = read_orbit(p2)
+        assert back2.mjdref == tr.mjdref
+        assert np.max(np.abs(back2.t - tr.t)) < 1e-7
 
 
 def test_write_oem_round_trip(tmp_path, rxte_orbit):

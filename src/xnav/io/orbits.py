@@ -558,18 +558,16 @@ def write_orbit_fits(path, traj: Trajectory, *, mjdref_file=None) -> Path:
 
     One table ``Orbit``: TIME (s, TT), X, Y, Z (m), VX, VY, VZ (m/s), GCRS; MJDREFI/MJDREFF
     = ``mjdref_file`` (default the trajectory's own integer ``mjdref``, which keeps the
-    times exact; a float such as HXMT's 55927.00076601852 is split into both keywords).
+    times exact). Another reference may be an int, a decimal string such as Insight-HXMT's
+    ``"55927.00076601852"`` (split exactly into both keywords), a float (carries its own
+    float64 rounding, ~0.6 us), or a tuple ``(MJDREFI, MJDREFF)``.
     """
     from astropy.io import fits
 
     from xnav.io.fitsutil import TimeRef
 
     path = Path(path)
-    if mjdref_file is None:
-        mjdi, mjdf = traj.mjdref, 0.0
-    else:
-        mjdi = int(np.floor(mjdref_file))
-        mjdf = float(mjdref_file) - mjdi
+    mjdi, mjdf = _split_mjdref(traj.mjdref if mjdref_file is None else mjdref_file)
     ref = TimeRef(mjdi, mjdf * DAY_S, 0.0, "TT", "LOCAL", "")
     time = ref.from_local(traj.t, traj.mjdref)
     cols = [fits.Column("TIME", "D", unit="s", array=time)]
@@ -597,6 +595,20 @@ def write_orbit_fits(path, traj: Trajectory, *, mjdref_file=None) -> Path:
     with atomic_output(path) as tmp:
         fits.HDUList([prim, tab]).writeto(tmp, checksum=True)
     return path
+
+
+def _split_mjdref(value) -> tuple[int, float]:
+    """(MJDREFI, MJDREFF) from an int, a decimal string, a float or a (int, frac) pair."""
+    from decimal import Decimal, InvalidOperation
+
+    if isinstance(value, tuple):
+        return int(value[0]), float(value[1])
+    try:
+        d = Decimal(value) if isinstance(value, (str, int)) else Decimal(repr(float(value)))
+    except (InvalidOperation, ValueError, TypeError):
+        raise XnavError(f"mjdref_file {value!r}: expected an MJD (int, decimal string or float)") from None
+    mjdi = int(d.to_integral_value(rounding="ROUND_FLOOR"))
+    return mjdi, float(d - mjdi)
 
 
 def _iso_epochs(mjdref: int, t: np.ndarray) -> list[str]:
