@@ -32,6 +32,7 @@ Where the numbers come from (all are estimates unless the paper states them):
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import asdict, dataclass, field
@@ -96,19 +97,32 @@ class Instrument:
         return np.clip(pi, self.pi_range[0], self.pi_range[1])
 
     def sample_pi(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """PI channels of ``n`` photons from a power law of ``photon_index`` in the band."""
-        lo, hi = self.band_kev
-        g = 1.0 - self.photon_index
-        u = rng.random(n)
-        if abs(g) < 1e-12:
-            e = lo * (hi / lo) ** u
-        else:
-            e = (lo**g + u * (hi**g - lo**g)) ** (1.0 / g)
-        return self.energy_to_pi(e)
+        """PI channels of ``n`` photons from a power law of ``photon_index`` in the band.
+
+        Drawn through a table of the inverse CDF at 2^20 equal-probability cells (one
+        random integer and one lookup per photon): each channel's probability is off by
+        less than 2^-20 ~ 1e-6 from the exact power law's.
+        """
+        table = _pi_table(self.band_kev, self.photon_index, self.pi_gain_kev, self.pi_range)
+        return table[rng.integers(0, table.size, n)]
 
     def sample_det_id(self, rng: np.random.Generator, n: int) -> np.ndarray:
         ids = np.asarray(self.det_ids, dtype=np.int16)
         return ids[rng.integers(0, ids.size, n)]
+
+
+@functools.lru_cache(maxsize=32)
+def _pi_table(band_kev, photon_index, pi_gain_kev, pi_range, bits: int = 20) -> np.ndarray:
+    lo, hi = band_kev
+    u = (np.arange(2**bits) + 0.5) / 2**bits
+    g = 1.0 - photon_index
+    if abs(g) < 1e-12:
+        e = lo * (hi / lo) ** u
+    else:
+        e = (lo**g + u * (hi**g - lo**g)) ** (1.0 / g)
+    off, slope = pi_gain_kev
+    pi = np.floor((e - off) / slope).astype(np.int32)
+    return np.clip(pi, pi_range[0], pi_range[1]).astype(np.int16)
 
 
 def pulsed_rate_from_error_ratio(error_ratio: float, exposure_s: float, background_cps: float,
