@@ -76,17 +76,21 @@ def test_round_trip_state(el):
 @settings(max_examples=150, deadline=None)
 @given(orbits())
 def test_round_trip_equinoctial(el):
+    # h, k = tan(i/2) (cos, sin) raan diverge at i = 180 deg (the retrograde singularity
+    # of these elements): the float64 round trip degrades as 1 + tan^2(i/2); up to
+    # 170 deg that factor is < 132 and the 1e-14 bound still holds with margin
+    el = el.copy()
+    el[2] = min(el[2], np.radians(170.0))
     r, v = elements_to_state_many(el[None])
     q = state_to_equinoctial_many(r, v)
     r2, v2 = equinoctial_to_state_many(q)
     assert np.linalg.norm(r2 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
     assert np.linalg.norm(v2 - v) <= REL_ROUNDTRIP * np.linalg.norm(v)
-    if el[2] < np.pi - 1e-3:  # equinoctial elements are singular at i = 180 deg
-        q2 = elements_to_equinoctial_many(el[None])
-        r3, _ = equinoctial_to_state_many(q2)
-        assert np.linalg.norm(r3 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
-        r4, _ = elements_to_state_many(equinoctial_to_elements_many(q2))
-        assert np.linalg.norm(r4 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
+    q2 = elements_to_equinoctial_many(el[None])
+    r3, _ = equinoctial_to_state_many(q2)
+    assert np.linalg.norm(r3 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
+    r4, _ = elements_to_state_many(equinoctial_to_elements_many(q2))
+    assert np.linalg.norm(r4 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
 
 
 def test_circular_and_equatorial_states_round_trip():

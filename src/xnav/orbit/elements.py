@@ -240,15 +240,11 @@ def state_to_elements_many(r, v, mu: float = GM_EARTH_M3_S2) -> np.ndarray:
                     np.arctan2(np.einsum("ij,ij->i", evec, mvec),
                                np.einsum("ij,ij->i", evec, nvec)))
     nu = u - argp
-    # eccentric anomaly from r and r.v (well conditioned for all e < 1)
-    sE = rv / np.sqrt(mu * a)  # e sin E
-    cE = 1.0 - rn / a  # e cos E
-    E = np.where(circular, nu, np.arctan2(sE, cE))
-    # for small e, atan2(e sinE, e cosE) loses digits; use nu -> E then
-    small = (e < 1e-3) & ~circular
+    # eccentric anomaly from the true anomaly: atan2(sqrt(1-e^2) sin nu, e + cos nu) is
+    # well conditioned for all e < 1, unlike E from (1 - r/a, r.v/sqrt(mu a)), which
+    # loses digits as e -> 0; argp's error for small e cancels in u = argp + nu
     b = np.sqrt((1.0 - e) * (1.0 + e))
-    E_nu = np.arctan2(b * np.sin(nu), e + np.cos(nu))
-    E = np.where(small, E_nu, E)
+    E = np.where(circular, nu, np.arctan2(b * np.sin(nu), e + np.cos(nu)))
     M = E - e * np.sin(E)
     out = np.stack([a, e, inc, np.mod(raan, _TWO_PI), np.mod(argp, _TWO_PI),
                     np.mod(M, _TWO_PI)], axis=1)
