@@ -213,3 +213,27 @@ def test_crab_monthly_agrees_with_the_hxmt_ephemeris(crab_monthly, crab_par):
     assert abs(as_tdb.frequency(jb.pepoch[0], t)[0] - jb.f0) < 2e-9
     # converted, PEPOCH also moves 20 s earlier: F1 * 20 s = 7e-9 Hz more
     assert abs(as_tcb.frequency(jb.pepoch[0], t)[0] - jb.f0 - jb.f0 * L_B) < 1e-8
+
+
+def test_crab_monthly_consecutive_entries_agree_in_absolute_phase(crab_monthly):
+    # Each entry is an independent fit whose phase 0 is the radio main pulse. Halfway
+    # between two entries both must predict the same phase: JB's TOA accuracy (t_acc
+    # ~100 us = 0.003 cycles) and timing noise set the scatter, glitches the outliers
+    # (so percentiles, not the maximum). Misread epochs, t_JPL or nudot units give
+    # scatter ~0.25 cycles; dropping the F2 term gives a median of 0.008 cycles.
+    from xnav.io.par import _read_jb_table
+
+    mjds = [r["mjd"] for r in _read_jb_table(crab_monthly)]
+    res = []
+    for a, b in list(zip(mjds[:-1], mjds[1:]))[::3]:
+        ma = read_crab_monthly(crab_monthly, a + 0.1)
+        mb = read_crab_monthly(crab_monthly, b + 0.1)
+        mid = 0.5 * (a + b)
+        day = int(mid)
+        t = np.array([(mid - day) * 86400.0])
+        _, fa = ma.phase(day, t, absolute=True)
+        _, fb = mb.phase(day, t, absolute=True)
+        res.append(abs((fa[0] - fb[0] + 0.5) % 1.0 - 0.5))
+    assert len(res) > 100
+    assert np.median(res) < 0.005
+    assert np.percentile(res, 90) < 0.02

@@ -126,3 +126,10 @@ def test_sigma_from_log_p():
     assert pr.sigma_from_log_p(0.0) == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError):
         pr.sigma_from_log_p(0.1)
+
+
+def test_non_finite_phases_are_refused():
+    with pytest.raises(ValueError, match="finite"):
+        pr.fold([0.1, np.nan], 10)
+    with pytest.raises(ValueError, match="finite"):
+        pr.z2n([0.1, np.inf], 2)

@@ -162,3 +162,8 @@ def test_covers():
                     start=(55000, 0.0), finish=(55010, 0.0))
     assert m.covers(55001, np.array([0.0, 1e5]))
     assert not m.covers(55009, np.array([0.0, 2e5]))
+
+
+def test_nan_time_gives_nan_phase_not_garbage():
+    n, f = CRAB.phase(58000, np.array([np.nan, 1.0]))
+    assert np.isnan(n[0]) and np.isnan(f[0]) and np.isfinite(f[1])

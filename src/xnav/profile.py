@@ -39,7 +39,9 @@ _BLOCK = 1 << 12
 
 def _as_phases(phases) -> np.ndarray:
     ph = np.ascontiguousarray(phases, dtype=np.float64).reshape(-1)
-    if ph.size and (ph.min() < 0.0 or ph.max() >= 1.0):
+    if ph.size and not (ph.min() >= 0.0 and ph.max() < 1.0):  # also catches NaN
+        if not np.all(np.isfinite(ph)):
+            raise ValueError("phases must be finite (found NaN or inf)")
         ph = ph - np.floor(ph)
         ph[ph >= 1.0] = 0.0  # -1e-17 - floor(-1e-17) rounds to 1.0
     return ph

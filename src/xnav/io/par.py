@@ -519,6 +519,10 @@ def read_crab_monthly(path, mjd: float, *, max_half_width_days: float = 20.0) ->
             f" entry valid for at most {max_half_width_days:g} days; nearest {near['date']},"
             f" MJD {near['mjd']}): use an ephemeris for that date"
         )
+    return _jb_model(path, chosen, valid)
+
+
+def _jb_model(path: Path, chosen: dict, valid: tuple[float, float]) -> TimingModel:
     with localcontext() as ctx:
         ctx.prec = 50
         nu, nudot = chosen["nu"], chosen["nudot"]

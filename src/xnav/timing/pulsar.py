@@ -119,9 +119,9 @@ def _spin_phase_kernel(day_offset_s, t, pep_hi, pep_lo, ch, cl, n_out, f_out):
                 ah[j], al[j] = _fast_two_sum(s, e)
         for j in range(m):
             p = ah[j]
-            n = math.floor(p)
+            n = np.floor(p)  # np.floor stays float (math.floor is int64 in numba: NaN breaks)
             f = (p - n) + al[j]  # p - n is exact
-            k2 = math.floor(f)
+            k2 = np.floor(f)
             n_out[start + j] = n + k2
             f_out[start + j] = f - k2
     return n_out, f_out
@@ -229,7 +229,7 @@ class TimingModel:
     start: Epoch | None = None
     finish: Epoch | None = None
     source: str = ""
-    meta: dict = field(default_factory=dict, compare=False)
+    meta: dict = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self):
         if len(self.f) < 1:
