@@ -5,6 +5,7 @@ against its derivation, the inverse, and the refusals."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,14 @@ from xnav.errors import XnavError
 from xnav.time import tdb_minus_tt
 from xnav.timing import barycentric as bc
 from xnav.trajectory import Trajectory
+
+
+def shared_file(*parts):
+    """A file of ../shared/data beside the repository, or skip (as tests/conftest.py)."""
+    path = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve().joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"reference data {path} is absent (it lives in ../shared/data beside the repo)")
+    return path
 
 T_SUN = bc.GM_SUN_SHAPIRO_M3_S2 / C_M_S**3  # 4.925e-6 s
 X = np.array([1.0, 0.0, 0.0])
@@ -171,8 +180,6 @@ def test_fourth_derivative_matches_numerical_kepler_orbit():
 # ------------------------------------------------------------ real orbit
 @pytest.fixture(scope="module")
 def real_setup():
-    from tests.conftest import shared_file
-
     from xnav.io.orbits import read_orbit
     from xnav.io.par import read_par
     from xnav.solar_system import Ephemeris

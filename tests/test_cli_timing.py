@@ -6,13 +6,20 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.conftest import shared_file
-
 from xnav.cli import barycenter, demo, fold, phase
+
+
+def shared_file(*parts):
+    """A file of ../shared/data beside the repository, or skip (as tests/conftest.py)."""
+    path = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data").resolve().joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"reference data {path} is absent (it lives in ../shared/data beside the repo)")
+    return path
 
 
 @pytest.fixture(scope="module")
@@ -158,8 +165,6 @@ def test_fold_json_and_plot(rxte, tmp_path, capsys):
 
 # -------------------------------------------------------------------- demo
 def test_demo_runs_on_the_shared_data(rxte, capsys, monkeypatch):
-    from pathlib import Path
-
     monkeypatch.setenv("XNAV_SHARED_DATA", str(Path(rxte["events"]).parents[1]))
     assert demo.main([]) == 0
     out = capsys.readouterr().out
@@ -176,8 +181,6 @@ def test_demo_without_data_says_what_it_needs(tmp_path, capsys, monkeypatch):
 
 
 def test_demo_finds_the_data_from_the_environment(rxte, tmp_path):
-    from pathlib import Path
-
     data = Path(rxte["events"]).parents[1]
     paths = demo.find_data(env={"XNAV_SHARED_DATA": str(data)}, cwd=tmp_path)
     assert paths["events"] == Path(rxte["events"]).resolve()

@@ -18,11 +18,18 @@ from __future__ import annotations
 
 import os
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.conftest import shared_file
+
+def shared_file(*parts):
+    """A file of ../shared/data beside the repository, or skip (as tests/conftest.py)."""
+    path = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve().joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"reference data {path} is absent (it lives in ../shared/data beside the repo)")
+    return path
 
 pytestmark = pytest.mark.validation
 
