@@ -273,3 +273,25 @@ def test_glitch_phase_against_pint(pint_env, rxte_par, tmp_path):
     assert len(ours.glitches) == 1
     worst, _ = compare_spin_phase(ours, pint_model(par))
     assert worst < PHASE_TOL
+
+
+def test_tcb_scaling_of_other_parameters_against_pint(pint_env, tmp_path):
+    # proper motion, parallax, DM, glitch terms: each scaled by K^k as PINT does
+    par = tmp_path / "tcb.par"
+    par.write_text("PSRJ J0000+0000\nRAJ 05:34:31.973\nDECJ +22:00:52.06\nPMRA 10\nPMDEC -20\n"
+                   "PX 2\nF0 10\nPEPOCH 55000\nDM 50\nUNITS TCB\nGLEP_1 55100\nGLF0_1 1e-6\n"
+                   "GLF1_1 -1e-15\nGLTD_1 10\nGLF0D_1 1e-7\nTZRMJD 55050.5\nTZRSITE @\n")
+    ours = read_quiet(par, tcb_constants=PINT_TCB)
+    theirs = pint_model(par, allow_tcb=True)
+    from xnav.timing.pulsar import mas_per_year_to_rad_per_s as mas
+
+    g = ours.glitches[0]
+    pairs = [(ours.pmra, mas(float(theirs.PMRA.value))), (ours.pmdec, mas(float(theirs.PMDEC.value))),
+             (ours.px, float(theirs.PX.value) * np.pi / 180 / 3600e3),
+             (ours.tzr.dm, float(theirs.DM.value)), (g.f0, float(theirs.GLF0_1.value)),
+             (g.f1, float(theirs.GLF1_1.value)), (g.f0d, float(theirs.GLF0D_1.value)),
+             (g.td, float(theirs.GLTD_1.value) * 86400)]
+    for got, want in pairs:
+        assert got == pytest.approx(want, rel=1e-15)  # the scalings are ~1.6e-8: exact form
+    # GLEP converted like PEPOCH (PINT: long double, 0.3 ns)
+    assert abs(float((exact_mjd(*g.epoch) - ld(theirs.GLEP_1.value)) * 86400)) < 1e-9
