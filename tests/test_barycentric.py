@@ -272,3 +272,21 @@ def test_grid_phase_matches_per_photon_phase(real_setup):
         # 6.6 Hz: grid bound 1.6e-11 s -> 1e-10 cycle; rounding of 1e3 cycles per step 1e-13
         assert np.abs(d).max() < 1e-9
         assert np.all((frac >= 0) & (frac < 1))
+
+
+def test_planet_shapiro_terms_and_their_rate(real_setup):
+    """planets=True adds PINT's five planets: the sum of the terms computed one by one
+    from the ephemeris, ~1e-8 s in size, and the grid still meets its bound."""
+    traj, model, eph = real_setup
+    t = np.sort(np.random.default_rng(11).uniform(traj.t[0], traj.t[0] + 20000.0, 3000))
+    ex0 = bc.exact_correction(t, traj.mjdref, traj, model, eph)
+    ex1 = bc.exact_correction(t, traj.mjdref, traj, model, eph, planets=True)
+    r_sc, _ = traj.interpolate(t)
+    r_obs = eph.posvel("earth", traj.mjdref, ex0.t_obs_tdb)[0] + r_sc
+    extra = sum(bc.shapiro_delay(eph.posvel(b, traj.mjdref, ex0.t_obs_tdb)[0] - r_obs,
+                                 ex0.direction, eph.gm(b)) for b in bc.SHAPIRO_PLANETS)
+    np.testing.assert_allclose(ex1.shapiro - ex0.shapiro, extra, rtol=0, atol=1e-15)
+    assert 1e-10 < np.abs(extra).max() < 1e-6
+    tb, grid = bc.spacecraft_to_tdb(t, traj.mjdref, traj, model, eph, planets=True,
+                                    return_grid=True)
+    assert np.abs(grid.correction(t) - ex1.correction).max() < grid.error_bound_s

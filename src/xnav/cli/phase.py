@@ -93,9 +93,14 @@ def timing_chain(args, name: str, *, phases: bool = True, absolute: bool = False
         raise XnavError(f"{args.events}: no events inside the good time intervals; "
                         "check the GTI table or the event selection")
     ephemeris = Ephemeris(args.ephem)
+    # planets' Shapiro delays: --planets, or PLANET_SHAPIRO Y in the par file if the reader
+    # keeps it in the model's meta
+    planets = bool(args.planets) or str(model.meta.get("PLANET_SHAPIRO", "N")).upper() in (
+        "Y", "1", "T", "TRUE")
+    args.planets = planets
     t_tdb, grid = spacecraft_to_tdb(events, None, trajectory, model, ephemeris,
                                     grid_step=args.grid_step, max_gap=args.max_gap,
-                                    planets=args.planets, return_grid=True)
+                                    planets=planets, return_grid=True)
     n = frac = None
     if phases:
         if not model.covers(events.mjdref, t_tdb):

@@ -238,7 +238,6 @@ def exact_correction(t_tt, mjdref: int, trajectory, model_or_direction, ephemeri
     r_s, v_s = ephemeris.posvel("sun", mjdref, t_obs)
     n = direction(mjdref, t_obs)
     r_obs = r_e + r_sc
-    v_obs = v_e + v_sc
     roem = roemer_delay(r_obs, n)
     par = parallax_delay(r_obs, n, direction.px_rad)
     R = r_s - r_obs
@@ -249,7 +248,7 @@ def exact_correction(t_tt, mjdref: int, trajectory, model_or_direction, ephemeri
             r_b, v_b = ephemeris.posvel(body, mjdref, t_obs)
             gm = ephemeris.gm(body)
             shap = shap + shapiro_delay(r_b - r_obs, n, gm)
-            bodies.append((r_b - r_obs, v_b - v_obs, gm))
+            bodies.append((r_b - r_obs, v_b - v_e, gm))
     corr = dtdb + ein_sc - roem - par - shap
     out = ExactCorrection(mjdref, t, t_obs, dtdb, ein_sc, roem, par, shap,
                           _dot(r_sc, n) / c, n, v_e, corr)
@@ -277,8 +276,8 @@ def exact_correction(t_tt, mjdref: int, trajectory, model_or_direction, ephemeri
         return -2.0 * gm / C_M_S**3 * (_dot(Rb, Vb) / rabs - _dot(Vb, n)) / (rabs - _dot(Rb, n))
 
     s_rate = shap_rate(R, (v_s - v_e) * dtobs[:, None] - v_sc, GM_SUN_SHAPIRO_M3_S2)
-    for Rb, Vb, gm in bodies:
-        s_rate = s_rate + shap_rate(Rb, Vb, gm)
+    for Rb, Vb, gm in bodies:  # d(r_body - r_obs)/dt_TT
+        s_rate = s_rate + shap_rate(Rb, Vb * dtobs[:, None] - v_sc, gm)
     out.rate = ddtdb + ein_rate - roem_rate - par_rate - s_rate
     out.sc_geometric_rate = sc_geo_rate
     out.einstein_sc_rate = ein_rate
