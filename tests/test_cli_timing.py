@@ -248,6 +248,9 @@ def test_bad_inputs_exit_2_without_output(rxte, nicer, tmp_path, capsys):
             hdu.header["TIMEREF"] = "SOLARSYSTEM"
     _bad(fold.main, _args(nicer, events=str(bary)) + ["--plot", str(out.with_suffix(".png"))],
          capsys, out.with_suffix(".png"), "already corrected")
+    # a JPL ephemeris that does not exist
+    _bad(phase.main, _args(nicer) + ["--ephem", str(tmp_path / "de999.bsp"), "-o", str(out)],
+         capsys, out, "de999.bsp")
     # option mistakes are one line too
     _bad(fold.main, _args(nicer) + ["--nbins", "1"], capsys, out, "nbins")
     _bad(phase.main, _args(nicer) + ["--max-gap", "-5", "-o", str(out)], capsys, out, "max-gap")

@@ -83,10 +83,10 @@ def main(argv=None):
     print(f"xnav demo: RXTE PCA, {chain.model.name} (PSR B1509-58), {stats['n_events']} events, "
           f"{ev.exposure:.0f} s, MJD {ev.mjdref + ev.span[0] / 86400:.4f}")
     print(f"  barycentric correction: DE421, grid error bound {chain.error_bound_ns:.3g} ns")
-    print(f"  H-test     H = {h['H']:.1f} (m = {h['m']}), {h['sigma']:.1f} sigma "
-          f"(PINT 1.1.8 on this file: 727.8)")
-    print(f"  chi2       {stats['chi2']:.1f} for {stats['chi2_dof']} dof, "
-          f"log10 FAP {stats['log10_fap_chi2']:.1f} (PINT, 20 bins: 729.0)")
+    print(f"  H-test     H = {h['H']:.1f} (m = {h['m']}), {h['sigma']:.1f} sigma, on the events "
+          "inside the GTI (PINT 1.1.8 on all 25,828 events of the file: 727.8)")
+    print(f"  chi2       {stats['chi2']:.1f} for {stats['chi2_dof']} dof ({args.nbins} bins), "
+          f"log10 FAP {stats['log10_fap_chi2']:.1f}")
     print(f"  profile    {args.nbins} bins, peak in bin {peak} "
           f"(phase {(peak + 0.5) / args.nbins:.3f}), max/min = "
           f"{max(prof) / max(min(prof), 1.0):.2f}")
