@@ -94,12 +94,18 @@ def test_uniform_phases_follow_the_null_distributions():
     z = []
     c = []
     cw = []
+    h = []
     for _ in range(400):
         ph = rng.uniform(size=2000)
         w = rng.uniform(0.2, 1.0, size=2000)
-        z.append(pr.z2n(ph, 2)[-1])
+        z20 = pr.z2n(ph, 20)
+        z.append(z20[1])
+        h.append(pr.htest_from_z2(z20)[0])
         c.append(pr.chi2_fold(ph, 16))
         cw.append(pr.chi2_fold(ph, 16, w))
+    # H-test tail, de Jager & Busching 2010: P(H > 4) = exp(-1.6) = 0.20; binomial sd
+    # over 400 sets is 0.02: 0.06 allows 3 sd (the calibration itself is ~5 % here)
+    assert abs(np.mean(np.array(h) > 4.0) - math.exp(pr.log_fap_htest(4.0))) < 0.06
     assert stats.kstest(z, stats.chi2(4).cdf).pvalue > 1e-4
     assert stats.kstest(c, stats.chi2(15).cdf).pvalue > 1e-4
     assert stats.kstest(cw, stats.chi2(15).cdf).pvalue > 1e-4

@@ -326,7 +326,8 @@ def read_par(
             except ValueError:
                 pass
     name = val("PSRJ") or val("PSR") or val("PSRB") or path.stem
-    meta = {k: val(k) for k in ("EPHEM", "CLK", "CLOCK", "TIMEEPH") if k in params}
+    meta = {k: val(k) for k in ("EPHEM", "CLK", "CLOCK", "TIMEEPH", "PLANET_SHAPIRO", "T2CMETHOD",
+                                "DILATEFREQ", "CORRECT_TROPOSPHERE", "ECL") if params.get(k)}
     meta["uncertainties"] = uncertainties
     meta["tcb_constants"] = (lb, tdb0) if units == "TCB" else None
     meta["units_in_file"] = (val("UNITS") or "").upper() or None
