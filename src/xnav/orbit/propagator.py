@@ -24,20 +24,24 @@ numba loop over steps and stages then only does arithmetic. In adaptive mode the
 times are not known in advance; the same tables are built per trial step (13 times).
 
 Drag with NRLMSISE-00: ``pymsis`` costs ~0.3 ms per call, so it is never called per
-stage. A cheap predictor run (gravity to degree <= 12, Harris-Priester density, all
-other terms) gives the path; MSIS is evaluated in ONE batch at all step nodes of that
-path and the ratio f(t) = rho_MSIS / rho_HP along it is splined in time. The final run
-uses rho = f(t) * rho_HP(actual position, t): Harris-Priester carries the local altitude
-and bulge dependence, MSIS the level. The error is |dr| * |grad ln rho_MSIS -
-grad ln rho_HP|, with dr the predictor-to-final difference (hundreds of m over days):
-a relative density error ~1e-4, a thousand times below the model's own ~15% (measured
-by re-iterating once, see ``meta['msis_iteration_change_m']`` and the tests).
+stage. A cheap predictor (gravity to degree <= 12, all other terms, Harris-Priester
+density) gives a path; MSIS is evaluated in ONE batch at all step nodes of that path and
+the ratio f(t) = rho_MSIS / rho_HP along it is splined in time; a second predictor pass
+with that ratio refines the path (plain HP can be off by tens of km after a day) and
+gives the final ratio. The final run uses rho = f(t) * rho_HP(actual position, t):
+Harris-Priester carries the local dependence on height and bulge, MSIS the level. The
+error is |dr| * |grad ln rho_MSIS - grad ln rho_HP| with dr the predictor-to-final path
+difference. Measured by one more iteration (``msis_iterations=2``, the change is in
+``meta['msis_iteration_change_m']``): 0.12 m after a day at 400 km with A/m = 0.02 m^2/kg,
+where drag moves the orbit by 39 km (3e-6 of the effect, far below MSIS's own ~15%).
 
 Variational equations (``stm=True``): Phi' = [[0, I], [G, D]] Phi with G = d a / d r
 from the full gravity-field gradient (the gravity module's ``accel_and_gradient_itrs``,
-rotated to GCRS) plus the Sun and Moon point-mass gradients plus the drag term through
-the co-rotation, and D = d a / d v of drag. Not included: the density gradient and the
-SRP gradient (relative contribution < 1e-4 of G). Sensitivities to Cd and Cr integrate
+rotated to GCRS) plus the Sun and Moon point-mass gradients plus drag (the density's
+height gradient from the Harris-Priester profile, and the co-rotation term), and
+D = d a / d v of drag. Not included: the horizontal density gradient (diurnal bulge) and
+the SRP gradient including the shadow boundary's motion (tests: columns match finite
+differences of full propagations to ~3e-6 relative after 3 h at 400 km). Sensitivities to Cd and Cr integrate
 S' = [[0, I], [G, D]] S + [0; d a / d p] with d a / d Cd = a_drag / Cd,
 d a / d Cr = a_srp / Cr.
 """
@@ -52,7 +56,8 @@ import numpy as np
 from xnav.constants import (AU_M, F_EARTH_WGS84, R_EARTH_EQ_M, R_SUN_M,
                             SOLAR_PRESSURE_1AU_N_M2)
 from xnav.errors import XnavError
-from xnav.orbit.forces.drag import HARRIS_PRIESTER_TABLE, accel_drag, harris_priester
+from xnav.orbit.forces.drag import (HARRIS_PRIESTER_TABLE, accel_drag,
+                                    harris_priester_and_slope)
 from xnav.orbit.forces.gravity import accel_and_gradient_itrs, accel_itrs
 from xnav.orbit.forces.srp import accel_srp
 from xnav.orbit.forces.third_body import accel_point_mass, gradient_point_mass
@@ -67,6 +72,7 @@ DRAG_MODELS = ("nrlmsise00", "harris-priester")
 # Earth rotation rate d(ERA)/dt (IERS 2010 eq. 5.15), rad/s of TT to ~1e-8 relative
 _ERA_RATE = 2.0 * np.pi * 1.00273781191135448 / 86400.0
 _PREDICTOR_DEGREE = 12
+_PREDICTOR_PASSES = 2
 
 
 @dataclass(frozen=True)
@@ -222,10 +228,19 @@ def _accel(r, v, R, sun, moon, omega, fac, C, S, hp_table, P, FL, want_grad):
         si = np.empty(3)
         for k in range(3):
             si[k] = R[k, 0] * sun[0] + R[k, 1] * sun[1] + R[k, 2] * sun[2]
-        rho = fac * harris_priester(ri, si, P[_P_HPN], hp_table, P[_P_AEQ], P[_P_FLAT])
+        rho_hp, slope = harris_priester_and_slope(ri, si, P[_P_HPN], hp_table, P[_P_AEQ],
+                                                  P[_P_FLAT])
+        rho = fac * rho_hp
         ad = accel_drag(r, v, rho, omega, P[_P_CDAM])
         a += ad
         if want_grad and rho > 0.0:
+            # density gradient: d rho / d r = rho' (h) r_hat (the height gradient; the
+            # bulge's horizontal gradient, ~H/R_earth = 1% of it, is neglected)
+            rn = np.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
+            g = slope / rho_hp / rn
+            for i in range(3):
+                for j in range(3):
+                    G[i, j] += ad[i] * g * r[j]
             vr = np.empty(3)
             vr[0] = v[0] - (omega[1] * r[2] - omega[2] * r[1])
             vr[1] = v[1] - (omega[2] * r[0] - omega[0] * r[2])
@@ -470,19 +485,23 @@ def _steps(t0, t_end, step):
 
 def _density_factor(ctx: _Context, force: ForceModel, y0s, t0, h, nsteps, idx, times, tables,
                     P, C, S):
-    """rho_MSIS / rho_HP along a cheap predictor path, at the table times."""
-    from scipy.interpolate import CubicSpline
+    """rho_MSIS / rho_HP at the table times, along a cheap predictor path.
 
-    from xnav.orbit.forces.drag import harris_priester_density, nrlmsise00_density
-
+    Two predictor passes (gravity to degree <= _PREDICTOR_DEGREE): the first with plain
+    Harris-Priester (which can be off by tens of km after a day: HP is a mean-activity
+    model), the second with the ratio from the first; the final run uses the ratio from
+    the second. Returns (factor at ``times``, predictor states)."""
     nd = min(force.gravity_degree, _PREDICTOR_DEGREE)
     FLp = np.array([nd, min(force._order(), nd), int(force.sun), int(force.moon), 1,
                     int(force.srp), 0], dtype=np.int64)
     R, sun, moon, omega = tables
-    ones = np.ones(times.size)
-    args = (C, S, R, sun, moon, omega, ones, idx, P, FLp, HARRIS_PRIESTER_TABLE, np.ones(2))
-    tn, yp, _ = _run_fixed(np.ascontiguousarray(y0s), t0, h, nsteps, args)
-    return _factor_on_path(ctx, force, tn, yp[:, :3], times), yp
+    fac = np.ones(times.size)
+    for _ in range(_PREDICTOR_PASSES):
+        args = (C, S, R, sun, moon, omega, fac, idx, P, FLp, HARRIS_PRIESTER_TABLE,
+                np.ones(2))
+        tn, yp, _ = _run_fixed(np.ascontiguousarray(y0s), t0, h, nsteps, args)
+        fac = _factor_on_path(ctx, force, tn, yp[:, :3], times)
+    return fac, yp
 
 
 def _factor_on_path(ctx, force, tn, rpath, times):

@@ -73,15 +73,16 @@ def approx_height(r_itrs, a_eq, flattening):
 
 
 @numba.njit(cache=True)
-def harris_priester(r_itrs, sun_itrs, n_exp, table, a_eq, flattening):
-    """Modified Harris-Priester density (kg/m^3) at ITRS ``r_itrs``, Sun at ``sun_itrs``.
+def harris_priester_and_slope(r_itrs, sun_itrs, n_exp, table, a_eq, flattening):
+    """Modified Harris-Priester density (kg/m^3) at ITRS ``r_itrs``, Sun at ``sun_itrs``,
+    and its height derivative d rho / d h (kg/m^4, for the variational equations).
 
-    Below the table (100 km) the lowest value is extrapolated exponentially; above
-    1000 km the density is 0 (as M&G and Orekit)."""
+    Above the table's top (1000 km) the density is 0 (as M&G and Orekit); below 100 km
+    the lowest segment is extrapolated exponentially."""
     h = approx_height(r_itrs, a_eq, flattening)
     nt = table.shape[0]
     if h > table[nt - 1, 0]:
-        return 0.0
+        return 0.0, 0.0
     sn = np.sqrt(sun_itrs[0] ** 2 + sun_itrs[1] ** 2 + sun_itrs[2] ** 2)
     cl = np.cos(HP_LAG_RAD)
     sl = np.sin(HP_LAG_RAD)
@@ -95,10 +96,21 @@ def harris_priester(r_itrs, sun_itrs, n_exp, table, a_eq, flattening):
     ia = 0
     while ia < nt - 2 and h > table[ia + 1, 0]:
         ia += 1
-    dh = (table[ia, 0] - h) / (table[ia, 0] - table[ia + 1, 0])
-    rmin = table[ia, 1] * (table[ia + 1, 1] / table[ia, 1]) ** dh
-    rmax = table[ia, 2] * (table[ia + 1, 2] / table[ia, 2]) ** dh
-    return rmin + (rmax - rmin) * cosp
+    dz = table[ia + 1, 0] - table[ia, 0]
+    dh = (h - table[ia, 0]) / dz
+    lmin = np.log(table[ia + 1, 1] / table[ia, 1])
+    lmax = np.log(table[ia + 1, 2] / table[ia, 2])
+    rmin = table[ia, 1] * np.exp(lmin * dh)
+    rmax = table[ia, 2] * np.exp(lmax * dh)
+    rho = rmin + (rmax - rmin) * cosp
+    slope = (rmin * lmin + (rmax * lmax - rmin * lmin) * cosp) / dz
+    return rho, slope
+
+
+@numba.njit(cache=True)
+def harris_priester(r_itrs, sun_itrs, n_exp, table, a_eq, flattening):
+    """Modified Harris-Priester density (kg/m^3); see :func:`harris_priester_and_slope`."""
+    return harris_priester_and_slope(r_itrs, sun_itrs, n_exp, table, a_eq, flattening)[0]
 
 
 @numba.njit(cache=True)
