@@ -129,8 +129,7 @@ def chi2_fold(phases, nbins: int, weights=None) -> float:
 # Fourier statistics
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True)
-def _moments_kernel(ph, w, nharm, block):
+def _moments_py(ph, w, nharm, block):
     # Per block: cos/sin of phi once, then harmonic by harmonic the recurrence
     # c_{k+1} = c_k c_1 - s_k s_1, s_{k+1} = s_k c_1 + c_k s_1 over the block's photons
     # (branch-free loops that vectorise; fastmath only lets the block sums reassociate,
@@ -171,6 +170,13 @@ def _moments_kernel(ph, w, nharm, block):
     return part
 
 
+# the same code compiled twice: threads pay off only beyond a few blocks (and cost
+# much on a loaded machine for the many small sums a scan makes)
+_moments_serial = numba.njit(fastmath=True, cache=True)(_moments_py)
+_moments_parallel = numba.njit(parallel=True, fastmath=True, cache=True)(_moments_py)
+_PARALLEL_MIN = 16 * _BLOCK
+
+
 def trig_moments(phases, n: int, weights=None) -> tuple[np.ndarray, np.ndarray]:
     """``(C, S)``: C_k = sum_j w_j cos(2 pi k phi_j), S_k likewise with sin, k = 1..n."""
     n = int(n)
@@ -180,7 +186,8 @@ def trig_moments(phases, n: int, weights=None) -> tuple[np.ndarray, np.ndarray]:
     w = _as_weights(weights, ph.size)
     if ph.size == 0:
         return np.zeros(n), np.zeros(n)
-    part = _moments_kernel(ph, np.empty(0) if w is None else w, n, _BLOCK)
+    kernel = _moments_parallel if ph.size >= _PARALLEL_MIN else _moments_serial
+    part = kernel(ph, np.empty(0) if w is None else w, n, _BLOCK)
     tot = part.sum(axis=0)
     return tot[0], tot[1]
 
