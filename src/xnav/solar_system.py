@@ -87,7 +87,15 @@ class Ephemeris:
         self.start_jd, self.end_jd = max(starts), min(ends)
 
     def close(self) -> None:
-        self._kernel.close()
+        kernel, self._kernel = getattr(self, "_kernel", None), None
+        if kernel is not None:
+            kernel.close()
+
+    def __del__(self):  # release the kernel's file even when the caller forgets
+        try:
+            self.close()
+        except Exception:  # pragma: no cover - interpreter shutdown
+            pass
 
     def __enter__(self):
         return self
