@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-import mpmath
 import numpy as np
 import pytest
 from scipy import stats
@@ -69,7 +68,7 @@ def test_z2_against_direct_sums_across_block_boundaries():
 
 
 def test_against_pint_eventstats():
-    from pint import eventstats as es
+    es = pytest.importorskip("pint.eventstats")
 
     rng = np.random.default_rng(7)
     ph = pulsed(rng)
@@ -114,6 +113,7 @@ def test_uniform_phases_follow_the_null_distributions():
 
 
 def test_log_fap_chi2_far_below_double_underflow():
+    mpmath = pytest.importorskip("mpmath")  # arbitrary precision: the reference
     for x, k in [(10.0, 99), (1000.0, 99), (1e4, 99), (1e6, 40), (3e3, 2000)]:
         want = float(mpmath.log(mpmath.gammainc(k / 2, x / 2, regularized=True)))
         assert pr.log_fap_chi2(x, k) == pytest.approx(want, rel=1e-10, abs=1e-12)

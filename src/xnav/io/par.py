@@ -163,7 +163,9 @@ def read_par(
     Parameters that do not affect the phase at the SSB at infinite frequency but are not
     modelled (DM and DMX for the photons, WAVE timing-noise terms, JUMPs, FD terms, ...)
     are listed in one :class:`UnmodelledParameterWarning`; a binary model (phases off by
-    many cycles) and missing F0, PEPOCH or position raise :class:`XnavError`.
+    many cycles) and missing F0, PEPOCH or position raise :class:`XnavError`. A file
+    without UNITS is read as TDB (TEMPO's convention, and PINT's). TZRFRQ 0 or absent
+    means infinite frequency.
     """
     path = Path(path)
     where = str(path)
@@ -492,7 +494,9 @@ def read_crab_monthly(path, mjd: float, *, max_half_width_days: float = 20.0) ->
     The model built from an entry: PEPOCH = TZR = MJD + t_JPL/86400 (TZRSITE '@', infinite
     frequency: absolute phase 0 is the radio main pulse), F0 = nu, F1 = nudot,
     F2 = 2 nudot^2 / nu (the Jodrell Bank explanatory notes' prescription, a braking
-    index of 2; its phase over 16 days is ~4e-3 cycles), position RA 05h34m31.97232s,
+    index of 2; its phase over 16 days is ~4e-3 cycles, and with it consecutive entries
+    agree in absolute phase halfway between them to a median 0.0026 cycles, against
+    0.008 without it), position RA 05h34m31.97232s,
     Dec +22d00m52.069s (the Jodrell Bank position), no proper motion.
 
     Entry i is valid from halfway to its predecessor to halfway to its successor, and at
