@@ -211,3 +211,85 @@ def test_invalid_inputs(kwargs, match):
                   force=args["force"])
     with pytest.raises(XnavError, match="states must be"):
         propagate_batch(np.zeros((3, 5)), MJDREF, 0.0, 60.0)
+
+
+# ------------------------------------------------------------------------ CLI
+PAPER_ELEMENTS = ("a=6922.8781km,e=0.00181017,i=42.9715deg,raan=207.0229deg,"
+                  "argp=116.9049deg,M=22.5215deg")
+
+
+def test_cli_paper_elements_backwards(tmp_path):
+    """The issue's command (span shortened to 2 h): FITS readable by read_orbit, ending at
+    the paper's epoch on the state of the paper's elements."""
+    from xnav.cli.propagate import main
+    from xnav.io.orbits import read_orbit
+    from xnav.orbit.elements import PAPER_ELEMENTS_2017_09_05, elements_to_state
+    from xnav.time import parse_epoch
+
+    out = tmp_path / "traj.fits"
+    rc = main(["--elements", PAPER_ELEMENTS, "--epoch", "2017-09-05T07:59:00", "--span", "-2h",
+               "--step", "60", "--degree", "8", "-o", str(out)])
+    assert rc == 0
+    tr = read_orbit(out)
+    mjd, sec = parse_epoch("2017-09-05T07:59:00")
+    t_end = sec + (mjd - tr.mjdref) * 86400.0
+    assert tr.t.size == 121
+    assert abs(tr.t[-1] - t_end) < 1e-6 and abs(tr.t[0] - (t_end - 7200)) < 1e-6
+    r, v = elements_to_state(PAPER_ELEMENTS_2017_09_05, 3.986004415e14)
+    assert np.linalg.norm(tr.r[-1] - r) < 1e-3 and np.linalg.norm(tr.v[-1] - v) < 1e-6
+
+
+def test_cli_state_config_oem(tmp_path):
+    from xnav.cli.propagate import main
+    from xnav.io.orbits import read_orbit
+
+    cfg = tmp_path / "sc.toml"
+    cfg.write_text("[spacecraft]\nmass_kg = 1000.0\narea_m2 = 20.0\ncd = 2.2\ncr = 1.5\n"
+                   "[force_model]\ngravity_degree = 10\ndrag = true\n"
+                   "drag_model = 'harris-priester'\nsrp = true\n")
+    out = tmp_path / "traj.oem"
+    rc = main(["--state", "6900,0,0,0,5.5,5.2", "--epoch", "MJD58000.25", "--epoch-scale", "TT",
+               "--span", "30m", "--config", str(cfg), "-o", str(out)])
+    assert rc == 0
+    tr = read_orbit(out)
+    assert tr.t.size == 31 and np.allclose(tr.r[0], [6.9e6, 0, 0], atol=1e-4)
+    # same numbers as the library call
+    from xnav.orbit.propagator import ForceModel
+
+    res = propagate([6.9e6, 0, 0], [0, 5500.0, 5200.0], 58000, 21600.0, 23400.0,
+                    force=ForceModel(gravity_degree=10, **HP_SRP))
+    assert np.linalg.norm(res.trajectory.r[-1] - tr.r[-1]) < 1e-4  # OEM keeps 0.1 um
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--elements", "a=6922km,e=0.001,i=43deg,raan=207deg,argp=117deg"], "missing M"),
+    (["--elements", PAPER_ELEMENTS.replace("km", "furlong")], "unit"),
+    (["--elements", PAPER_ELEMENTS.replace("e=0.00181017", "e=1.5")], "eccentricity"),
+    (["--elements", PAPER_ELEMENTS, "--span", "-5y"], "span"),
+    (["--elements", PAPER_ELEMENTS, "--step", "0"], "step"),
+    (["--state", "7000,0,0", "--span", "1h"], "six"),
+    (["--elements", PAPER_ELEMENTS, "--epoch", "2017-13-45T00:00:00"], "epoch"),
+    (["--elements", PAPER_ELEMENTS, "--config", "BADKEY"], "unknown key"),
+    (["--elements", PAPER_ELEMENTS, "--config", "NOAREA"], "area_m2"),
+    (["--elements", PAPER_ELEMENTS, "--config", "NOFILE"], "cannot read"),
+])
+def test_cli_invalid_inputs_exit_2(tmp_path, capsys, args, match):
+    from xnav.cli.propagate import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[spacecraft]\nmass_kg = 1.0\nwingspan = 3\n")
+    noarea = tmp_path / "noarea.toml"
+    noarea.write_text("[force_model]\ndrag = true\n")
+    args = [{"BADKEY": str(bad), "NOAREA": str(noarea), "NOFILE": str(tmp_path / "no.toml")}
+            .get(a, a) for a in args]
+    base = {"--epoch": "2017-09-05T07:59:00", "--span": "-1h"}
+    for k, v in base.items():
+        if k not in args:
+            args += [k, v]
+    out = tmp_path / "o.fits"
+    rc = main(args + ["-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert match in err and err.count("\n") <= 6  # one error line (plus argparse usage)
+    assert "Traceback" not in err
+    assert not out.exists()
