@@ -295,3 +295,26 @@ def test_tcb_scaling_of_other_parameters_against_pint(pint_env, tmp_path):
         assert got == pytest.approx(want, rel=1e-15)  # the scalings are ~1.6e-8: exact form
     # GLEP converted like PEPOCH (PINT: long double, 0.3 ns)
     assert abs(float((exact_mjd(*g.epoch) - ld(theirs.GLEP_1.value)) * 86400)) < 1e-9
+
+
+def test_sgr1830_real_photons_htest(pint_env, nicer_par, nicer_events, nicer_orbit):
+    """Real NICER photons of MJD 59132.780-59132.782 barycentred by PINT (.orb, DE421):
+    our phases agree with PINT's to 1e-10 cycles (0.6 ns long-double steps times 0.096 Hz
+    is 6e-11) and their H-test is the reference 183.21 within 0.5 %."""
+    from pint.event_toas import get_event_TOAs
+    from pint.observatory.satellite_obs import get_satellite_observatory
+
+    get_satellite_observatory("nicer", str(nicer_orbit), overwrite=True, apply_gps2utc=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ts = get_event_TOAs(str(nicer_events), "nicer", minmjd=59132.780, maxmjd=59132.782,
+                            ephem="de421", include_bipm=False, planets=False)
+    theirs = pint_model(nicer_par)
+    t_bary = ts.table["tdbld"] - np.asarray(theirs.delay(ts).to_value("s"), dtype=np.longdouble) / 86400
+    day = int(np.floor(t_bary.min()))
+    ours = read_par(nicer_par)
+    n, f = ours.phase(day, np.asarray((t_bary - day) * 86400, dtype=np.float64), absolute=True)
+    ph = theirs.phase(ts, abs_phase=True)
+    d = (n - np.asarray(ph.int.value, float)) + (f - np.asarray(ph.frac.value, float))
+    assert np.max(np.abs(d)) < 1e-10
+    assert profile.htest(f)[0] == pytest.approx(183.21, rel=5e-3)
