@@ -35,7 +35,9 @@ from numba.extending import intrinsic
 from xnav.constants import DAY_S, JULIAN_YEAR_S
 from xnav.errors import XnavError
 
-#: Dispersion constant in s MHz^2 pc^-1 cm^3 (the TEMPO/PINT value 1/2.41e-4).
+#: Dispersion constant in s MHz^2 pc^-1 cm^3: the TEMPO/TEMPO2/PINT convention 1/2.41e-4
+#: = 4149.38, not the physical 4148.808, because DM values in .par files were fitted
+#: with it (the two differ by 1.4e-4: 76 us, 5e-4 cycles, on B1509's 0.556 s TZR delay).
 DM_CONST_S_MHZ2 = 1.0 / 2.41e-4
 
 _BARYCENTRIC_SITES = ("@", "BAT", "SSB", "BARYCENTER", "BARYCENTRE", "BARY")
