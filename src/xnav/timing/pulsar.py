@@ -10,14 +10,14 @@ TCB parameters before building it.
 Spin phase at the SSB is the Taylor series ``sum_k F_k dt^(k+1) / (k+1)!`` with
 ``dt = t - PEPOCH``. A 30 Hz pulsar accumulates ~1e10 cycles over ten years, so plain
 float64 (16 digits) would leave ~1e-6 cycle errors; PINT uses ``numpy.longdouble`` for
-this, which is slow and platform-dependent (it is plain float64 on ARM). Here the series
-is evaluated in double-double ("two-float") arithmetic in a numba kernel: ``dt`` is
-formed exactly from the integer day offset and the seconds, and every level of the
-Horner scheme is carried as a (hi, lo) pair (Knuth/Dekker error-free transformations);
-even the F2, F3 levels need it once dt reaches years (F3 dt^4/24 is ~1e7 cycles for the
-Crab over ten years). The result is returned as an
-integer part (a float64 holding an integer) and a fraction in [0, 1), good to ~1e-12
-cycles at 1e10 cycles. The parameters themselves are kept as double-double too: the
+this, which is slow and platform-dependent (on Apple silicon and Windows it is plain
+float64). Here the series is evaluated in double-double ("two-float") arithmetic in a
+numba kernel: ``dt`` is formed exactly from the integer day offset and the seconds, and
+every level of the Horner scheme is carried as a (hi, lo) pair (Knuth two-sum, FMA
+two-product); even the F2, F3 levels need it once dt reaches years (F3 dt^4/24 is ~1e7
+cycles for the Crab over ten years). The result is an integer part (a float64 holding an
+integer) and a fraction in [0, 1); against rational arithmetic the error is 5e-17
+cycles at 6e9 cycles (tests/test_pulsar.py). The parameters are double-double too: the
 reader splits each decimal string into a float and its residue.
 """
 
