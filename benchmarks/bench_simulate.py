@@ -86,7 +86,7 @@ def reference_comparison(out, truth, n_target=2_000_000):
     from xnav.simulate.photons import NoiseModel, PhaseChain, PhotonStream
     from xnav.simulate.templates import get_template
     from xnav.solar_system import Ephemeris
-    from xnav.timing.barycentric import exact_tdb, spacecraft_to_tdb, tdb_to_spacecraft
+    from xnav.timing.barycentric import spacecraft_to_tdb, tdb_to_spacecraft
 
     mjdref = truth["mjdref"]
     traj = read_orbit(out / "orbit.fits")
@@ -95,7 +95,7 @@ def reference_comparison(out, truth, n_target=2_000_000):
     name = next(iter(truth["summary"]["instruments"]))
     gti = np.asarray(truth["summary"]["instruments"][name]["gti_tt_s"])
     inst = replace(get_instrument(name), background_rate_cps=0.0)
-    chain = PhaseChain(lambda t: exact_tdb(t, mjdref, traj, model, eph), model, mjdref)
+    chain = PhaseChain.from_orbit(traj, model, eph, mjdref)
     stream = PhotonStream(mjdref, gti, inst, get_template("crab"), chain, NoiseModel())
     keep = max(1, int(len(stream.chunks) * inst.pulsed_rate_cps * 100 / n_target))
     stream.chunks = stream.chunks[::keep]
@@ -150,7 +150,6 @@ def section22(args):
     from xnav.simulate.scenario import Scenario, format_par, true_orbit
     from xnav.simulate.templates import get_template
     from xnav.solar_system import Ephemeris
-    from xnav.timing.barycentric import exact_tdb
 
     tic = time.perf_counter()
     scn = Scenario(instruments=[get_instrument("HE")])
@@ -173,7 +172,7 @@ def section22(args):
                                    inst.screening_factor)
     for label, lo in (("5 days", t0), ("last 2 days", te - 2 * 86400.0)):
         gti = geometry.intersect_intervals(gti_all, np.array([[lo, t1]]))
-        chain = photons.PhaseChain(lambda t: exact_tdb(t, mjdref, ob0, model, eph), model, mjdref)
+        chain = photons.PhaseChain.from_orbit(ob0, model, eph, mjdref)
         stream = photons.PhotonStream(mjdref, gti, inst, get_template(args.template), chain,
                                       photons.NoiseModel())
         tic = time.perf_counter()

@@ -49,7 +49,8 @@ def setup(tmp_path_factory):
 
 
 def _stream(setup, gti, inst=None, template="crab", noise=NoiseModel(), red=None, chunk_s=100.0):
-    chain = PhaseChain(setup["to_tdb"], setup["model"], setup["mjdref"], red=red)
+    chain = PhaseChain.from_orbit(setup["traj"], setup["model"], setup["eph"], setup["mjdref"],
+                                  red=red)
     return PhotonStream(setup["mjdref"], np.asarray(gti, dtype=float),
                         inst or get_instrument("LE"), get_template(template), chain, noise,
                         chunk_s=chunk_s)

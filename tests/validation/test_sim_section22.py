@@ -33,7 +33,6 @@ from xnav.simulate.templates import get_template
 def test_200m_semi_major_axis_error_drifts_50km_and_lowers_the_significance(tmp_path):
     from xnav.io.par import read_par
     from xnav.solar_system import Ephemeris
-    from xnav.timing.barycentric import exact_tdb
 
     scn = Scenario(instruments=[get_instrument("HE")], force_model={"gravity_degree": 8})
     mjdref, t0, t1, te = scn.times()
@@ -54,7 +53,7 @@ def test_200m_semi_major_axis_error_drifts_50km_and_lowers_the_significance(tmp_
     inst = scn.instruments[0]
     gti = geometry.screen_gtis(geometry.good_time_intervals(ob0, n, t0, t1).gti,
                                inst.screening_factor)
-    chain = photons.PhaseChain(lambda t: exact_tdb(t, mjdref, ob0, model, eph), model, mjdref)
+    chain = photons.PhaseChain.from_orbit(ob0, model, eph, mjdref)
     stream = photons.PhotonStream(mjdref, gti, inst, get_template("crab"), chain,
                                   photons.NoiseModel())
     res = analysis.fold_stream(stream, np.random.default_rng(1), [ob0, ob1], model, eph,

@@ -9,7 +9,7 @@ chunk of good time ``[a, b)`` (default <= 100 s) the composite phase
 Chebyshev nodes (``t_tdb(t_sc)``: the timing chain's exact barycentric correction with
 the true orbit; ``phase``: the timing model, in double-double) and represented by its
 Chebyshev series, which is checked at 16 other points against the exact chain (the
-chunk fails loudly if it is off by more than ``fit_tolerance_s``, default 0.1 ns: float64 rounding of TDB seconds near 4e5 s is already 29 ps).
+chunk fails loudly if it is off by more than ``fit_tolerance_s``, default 10 ps; measured < 1 ps).
 Photons are drawn in phase: the number of cycles in the chunk times ``S / F`` counts
 per cycle (the rate ``S`` is per barycentric second, so the spacecraft sees it Doppler
 modulated, as it should), integer cycles uniform and fractions from the template,
@@ -22,7 +22,7 @@ remaining error the series fit (checked, ps) and float64 rounding of ``t_sc``
 which is what makes 1.6e7 pulsed photons cheap.
 
 **Noise** (optional): red timing noise is a random delay of the pulse (a Gaussian
-process with a power-law spectrum, generated once for the span, cubic-spline smooth),
+process with a power-law spectrum, generated once for the span as a smooth Fourier series),
 put into the phase before the fit, so the photons' phases follow the noisy pulsar;
 white noise is an independent Gaussian jitter of each pulsed photon's time (kept inside
 its chunk); the spacecraft clock's offset, drift and drift rate map every recorded
@@ -75,30 +75,38 @@ class NoiseModel:
 
 
 class RedNoise:
-    """A red-noise delay delta(t) (s) on a grid, cubic-spline interpolated.
+    """A red-noise delay delta(t) (s): a random Fourier series with a power-law spectrum.
 
-    Fourier synthesis: amplitudes ~ sqrt(f^index) on the frequencies k / T_span, random
-    phases and Gaussian amplitudes from ``rng``, scaled so the sample rms is ``rms``.
+    Frequencies k / T (k = 1 .. T / (2 step), T the span plus margins), amplitudes
+    ~ sqrt(f^index) with Gaussian real and imaginary parts from ``rng``, scaled so that
+    the rms over a grid of ``step`` is ``rms``. Evaluated as the series itself (not an
+    interpolant), so it is smooth at every scale and the per-chunk phase series fits it
+    to the picosecond.
     """
 
     def __init__(self, rng, t0: float, t1: float, rms: float, index: float, step: float):
-        from scipy.interpolate import CubicSpline
-
-        n = max(int(np.ceil((t1 - t0) / step)) + 1, 8)
-        tg = np.linspace(t0 - step, t1 + step, n + 2)
-        nf = tg.size // 2
-        f = np.arange(1, nf + 1) / (tg[-1] - tg[0])
-        amp = f ** (index / 2.0)
-        coef = amp * (rng.standard_normal(nf) + 1j * rng.standard_normal(nf))
-        x = (coef[None, :] * np.exp(2j * np.pi * f[None, :] * (tg - tg[0])[:, None])).real.sum(1)
-        x -= x.mean()
-        s = np.std(x)
-        self.delay_grid = x * (rms / s if s > 0 else 0.0)
-        self.t_grid = tg
-        self._spline = CubicSpline(tg, self.delay_grid)
+        span = (t1 - t0) + 2 * step
+        nf = max(int(span / (2 * step)), 4)
+        self.t_ref = t0 - step
+        self.freq = np.arange(1, nf + 1) / span
+        amp = self.freq ** (index / 2.0)
+        self.coef = amp * (rng.standard_normal(nf) + 1j * rng.standard_normal(nf))
+        self.mean = 0.0
+        self.scale = 1.0
+        grid = np.linspace(t0, t1, max(int((t1 - t0) / step), 8) + 1)
+        x = self(grid)
+        self.mean = float(np.mean(x))
+        s = float(np.std(x))
+        self.scale = rms / s if s > 0 else 0.0
 
     def __call__(self, t):
-        return self._spline(t)
+        t = np.asarray(t, dtype=np.float64)
+        out = np.empty(t.size)
+        flat = t.ravel()
+        for k in range(0, flat.size, 65536):  # bounded memory: (65536, nf) at a time
+            tt = flat[k:k + 65536] - self.t_ref
+            out[k:k + 65536] = (np.exp(2j * np.pi * np.outer(tt, self.freq)) @ self.coef).real
+        return ((out - self.mean) * self.scale).reshape(t.shape)
 
 
 def chunk_intervals(gti: np.ndarray, chunk_s: float) -> np.ndarray:
@@ -118,23 +126,46 @@ def _cheb_nodes(m: int) -> np.ndarray:
 class PhaseChain:
     """Chebyshev series of the barycentric spin phase against spacecraft TT, per chunk.
 
-    ``to_tdb(t_tt) -> t_tdb`` is the exact barycentric correction (TT s -> TDB s since
-    ``mjdref``, true orbit); ``model`` the :class:`~xnav.timing.pulsar.TimingModel`.
+    ``correction(t_tt) -> t_tdb - t_tt`` is the exact barycentric correction (TT s since
+    ``mjdref`` -> s, with the true orbit); ``model`` the
+    :class:`~xnav.timing.pulsar.TimingModel`. :meth:`from_orbit` builds it from
+    :func:`xnav.timing.barycentric.exact_correction`.
+
+    Rounding: ``t_tdb = t + correction`` rounds to the ulp of ~4e5 s (58 ps); the part
+    lost is recovered exactly (Knuth's two-sum) and added to the phase as
+    ``F * err``, and the Chebyshev abscissae are those of the rounded node times, so
+    that the fit check measures the series, not float64 noise.
     """
 
-    def __init__(self, to_tdb, model, mjdref: int, red: RedNoise | None = None,
-                 fit_tolerance_s: float = 1e-10):
-        self.to_tdb = to_tdb
+    def __init__(self, correction, model, mjdref: int, red: RedNoise | None = None,
+                 fit_tolerance_s: float = 1e-11):
+        self.correction = correction
         self.model = model
         self.mjdref = int(mjdref)
         self.red = red
         self.tol = fit_tolerance_s
+        self.max_fit_error_s = 0.0
+
+    @classmethod
+    def from_orbit(cls, trajectory, model, ephemeris, mjdref: int, **kw) -> "PhaseChain":
+        from xnav.timing.barycentric import exact_correction
+
+        def correction(t):
+            return exact_correction(t, mjdref, trajectory, model, ephemeris).correction
+
+        return cls(correction, model, mjdref, **kw)
 
     def _phase(self, t_sc: np.ndarray, ref_n: np.ndarray | None):
-        t_tdb = self.to_tdb(t_sc.ravel()).reshape(t_sc.shape)
+        t = t_sc.ravel()
+        corr = self.correction(t)
+        t_tdb = t + corr
+        bb = t_tdb - t
+        err = (t - (t_tdb - bb)) + (corr - bb)  # two-sum: t + corr = t_tdb + err exactly
         n, frac = self.model.phase(self.mjdref, t_tdb)
+        frac = frac + self.model.frequency(self.mjdref, t_tdb) * err
         if self.red is not None:
             frac = frac - self.model.f0 * self.red(t_tdb)
+        n, frac, t_tdb = (x.reshape(t_sc.shape) for x in (n, frac, t_tdb))
         if ref_n is None:
             ref_n = n[:, :1]
         return (n - ref_n) + frac, ref_n, t_tdb
@@ -143,24 +174,25 @@ class PhaseChain:
         """Coefficients (K, NODES), integer phase offsets (K,), and barycentric frequency (K,)."""
         a, b = chunks[:, 0:1], chunks[:, 1:2]
         mid, half = 0.5 * (a + b), 0.5 * (b - a)
-        x = _cheb_nodes(NODES)[None, :]
-        vals, ref_n, t_tdb = self._phase(mid + half * x, None)
-        # discrete Chebyshev transform at the first-kind nodes
-        k = np.arange(NODES)[:, None]
-        tmat = np.cos(k * np.arccos(_cheb_nodes(NODES))[None, :])  # (k, j)
-        coef = (2.0 / NODES) * vals @ tmat.T
-        coef[:, 0] *= 0.5
+        t_nodes = mid + half * _cheb_nodes(NODES)[None, :]
+        x = (t_nodes - mid) / half  # the abscissae of the rounded node times
+        vals, ref_n, t_tdb = self._phase(t_nodes, None)
+        vander = C.chebvander(x, NODES - 1)  # (K, NODES, NODES)
+        coef = np.linalg.solve(vander, vals[..., None])[..., 0]
         # check at the interval ends and the midpoints between nodes
         xc = np.concatenate([[-1.0, 1.0], 0.5 * (_cheb_nodes(NODES)[1:] + _cheb_nodes(NODES)[:-1])])
-        exact, _, _ = self._phase(mid + half * xc[None, :], ref_n)
-        approx = C.chebval(xc, coef.T).reshape(exact.shape) if coef.shape[0] else exact
-        err_cycles = np.max(np.abs(approx - exact)) if exact.size else 0.0
+        t_check = mid + half * xc[None, :]
+        exact, _, _ = self._phase(t_check, ref_n)
+        xa = (t_check - mid) / half
+        approx = np.einsum("kij,kj->ki", C.chebvander(xa, NODES - 1), coef)
+        err_cycles = float(np.max(np.abs(approx - exact))) if exact.size else 0.0
         f_bary = self.model.frequency(self.mjdref, t_tdb[:, NODES // 2])
-        if err_cycles / self.model.f0 > self.tol:
+        err_s = err_cycles / self.model.f0
+        if err_s > self.tol:
             raise RuntimeError(
-                f"the phase series of a chunk is off by {err_cycles / self.model.f0 * 1e12:.1f} ps "
+                f"the phase series of a chunk is off by {err_s * 1e12:.1f} ps "
                 f"(> {self.tol * 1e12:.1f} ps): use shorter chunks")
-        self.max_fit_error_s = float(err_cycles / self.model.f0)
+        self.max_fit_error_s = max(self.max_fit_error_s, err_s)
         return coef, ref_n[:, 0], f_bary
 
 

@@ -299,12 +299,15 @@ def true_orbit(scn: Scenario, mjdref: int, t0: float, t1: float, t_epoch: float)
     # representation of the truth (0.4 m * (step / 60 s)^4: 0.3 mm at 10 s).
     ts = np.arange(lo, hi, scn.orbit_step_s)
     ts = np.unique(np.concatenate([ts, [hi, t_epoch]]))
-    r = np.empty((ts.size, 3))
-    v = np.empty((ts.size, 3))
+    r = np.full((ts.size, 3), np.nan)
+    v = np.full((ts.size, 3), np.nan)
     for res in pieces:
         tt = res.trajectory.t
-        sel = (ts >= tt[0]) & (ts <= tt[-1])
-        r[sel], v[sel] = res.sample(ts[sel])
+        # the last fixed step may end a few ulp short of the requested end
+        sel = (ts >= tt[0] - 1e-6) & (ts <= tt[-1] + 1e-6)
+        r[sel], v[sel] = res.sample(np.clip(ts[sel], tt[0], tt[-1]))
+    if not np.all(np.isfinite(r)):  # pragma: no cover - a propagator contract violation
+        raise RuntimeError("the propagation does not cover the requested span")
     return Trajectory(mjdref, ts, r, v,
                       source=f"propagated from the elements at {scn.epoch} UTC "
                              f"({', '.join(force.terms())})",
@@ -365,7 +368,6 @@ def run_scenario(scn: Scenario, outdir, *, progress: bool | None = None,
     from xnav.io.orbits import write_orbit_fits
     from xnav.io.par import read_par
     from xnav.solar_system import Ephemeris
-    from xnav.timing.barycentric import exact_tdb
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -398,9 +400,6 @@ def run_scenario(scn: Scenario, outdir, *, progress: bool | None = None,
                                scn.noise.red_grid_s)
     inst_rngs = rng.spawn(len(scn.instruments))
 
-    def to_tdb(t):
-        return exact_tdb(t, mjdref, traj, model, eph)
-
     summary = {"mjdref": mjdref, "geometry": good.summary(), "instruments": {}}
     extras = {}
     for inst, irng in zip(scn.instruments, inst_rngs):
@@ -412,7 +411,7 @@ def run_scenario(scn: Scenario, outdir, *, progress: bool | None = None,
                 traj, direction, t0, t1, scn.screening,
                 elevation_min_deg=inst.elevation_min_deg).gti
         gti = geometry.screen_gtis(gti_geo, factor)
-        chain = photons.PhaseChain(to_tdb, model, mjdref, red=red)
+        chain = photons.PhaseChain.from_orbit(traj, model, eph, mjdref, red=red)
         stream = photons.PhotonStream(mjdref, gti, inst, template, chain, scn.noise,
                                       chunk_s=scn.chunk_s)
         exposure = float(np.sum(gti[:, 1] - gti[:, 0])) if gti.size else 0.0
