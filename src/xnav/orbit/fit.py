@@ -37,6 +37,8 @@ from xnav.orbit.propagator import ForceModel, PropagationResult, propagate
 from xnav.trajectory import Trajectory
 
 MIN_FIXES = 4
+# relative cost increase treated as no change: the propagation's own float64 noise
+COST_NOISE = 1e-9
 
 
 @dataclass
@@ -201,6 +203,19 @@ def fit_orbit(fixes: Trajectory, t_start: float | None = None, t_stop: float | N
     def cost(res3, used):
         return float(np.sum((res3[used] / sigma[used, None]) ** 2))
 
+    def stepped(dx, fm):
+        fm_new = fm
+        if fit_cd or fit_cr:
+            k = 6
+            cd, cr = fm.cd, fm.cr
+            if fit_cd:
+                cd = fm.cd + dx[k]
+                k += 1
+            if fit_cr:
+                cr = fm.cr + dx[k]
+            fm_new = replace(fm, cd=max(cd, 0.0), cr=max(cr, 0.0))
+        return r0 + dx[:3], v0 + dx[3:6], fm_new
+
     current = cost(res3, used)
     while it < max_iter:
         it += 1
@@ -208,42 +223,38 @@ def fit_orbit(fixes: Trajectory, t_start: float | None = None, t_stop: float | N
         H = H3.reshape(-1, p)
         res = res3.ravel()
         dx, cov = _solve(H[m3], res[m3], w[m3], lam)
-        # LM: accept the step if it lowers the cost, else damp more and retry
-        for _ in range(8):
-            fm_new = fm
-            if fit_cd or fit_cr:
-                k = 6
-                cd, cr = fm.cd, fm.cr
-                if fit_cd:
-                    cd = fm.cd + dx[k]
-                    k += 1
-                if fit_cr:
-                    cr = fm.cr + dx[k]
-                fm_new = replace(fm, cd=max(cd, 0.0), cr=max(cr, 0.0))
-            r_new, v_new = r0 + dx[:3], v0 + dx[3:6]
+        move = float(np.max(np.linalg.norm((H @ dx).reshape(-1, 3)[used], axis=1)))
+        if move >= tol_m:
+            # LM: take the step if it lowers the cost (to within the ~1e-11 relative noise
+            # of the propagation), else damp more and retry
+            for _ in range(8):
+                r_new, v_new, fm_new = stepped(dx, fm)
+                res3_new, H3_new = evaluate(r_new, v_new, fm_new)
+                new = cost(res3_new, used)
+                if new <= current * (1.0 + COST_NOISE) or not np.isfinite(current):
+                    break
+                lam = max(1e-4, 10.0 * lam)
+                dx, cov = _solve(H[m3], res[m3], w[m3], lam)
+            else:
+                message = ("Levenberg-Marquardt could not lower the cost: the fixes and the "
+                           "force model disagree (check the frame, time scale or force model)")
+                break
+            lam = lam / 10.0 if lam > 1e-4 else 0.0
+        else:
+            r_new, v_new, fm_new = stepped(dx, fm)
             res3_new, H3_new = evaluate(r_new, v_new, fm_new)
             new = cost(res3_new, used)
-            if new <= current * (1 + 1e-12) or not np.isfinite(current):
-                break
-            lam = max(1e-4, 10.0 * lam)
-            dx, cov = _solve(H[m3], res[m3], w[m3], lam)
-        else:
-            message = "Levenberg-Marquardt could not lower the cost: the fixes and the force " \
-                      "model disagree (check the frame, time scale or force model)"
-            break
         r0, v0, fm, res3, H3, current = r_new, v_new, fm_new, res3_new, H3_new, new
-        lam = lam / 10.0 if lam > 1e-4 else 0.0
-        move = float(np.max(np.linalg.norm((H3.reshape(-1, p) @ dx).reshape(-1, 3), axis=1)))
         rms = float(np.sqrt(np.mean(np.sum(res3[used] ** 2, axis=1))))
-        history.append({"iteration": it, "rms_m": rms, "max_step_m": move,
-                        "n_used": int(used.sum())})
+        history.append({"iteration": it, "rms_m": rms, "step_m": move,
+                        "n_used": int(used.sum()), "damping": lam})
         if move < tol_m:
-            # converged on this set of fixes: reject outliers and go on if the set changes
+            # converged on this set of fixes: reject outliers, go on if the set changes
             norm = np.linalg.norm(res3, axis=1)
             new_used = norm <= outlier_k * rms
             if np.array_equal(new_used, used) or outlier_rounds >= max_outlier_rounds:
                 converged = True
-                message = f"converged: last step moved the fitted positions by {move:.2e} m"
+                message = f"converged: the last step moved the fitted positions by {move:.2e} m"
                 break
             if new_used.sum() < MIN_FIXES:
                 converged = True
@@ -251,6 +262,7 @@ def fit_orbit(fixes: Trajectory, t_start: float | None = None, t_stop: float | N
                 break
             used = new_used
             outlier_rounds += 1
+            lam = 0.0
             current = cost(res3, used)
     m3 = np.repeat(used, 3)
     _, cov = _solve(H3.reshape(-1, p)[m3], res3.ravel()[m3], w[m3], 0.0)
