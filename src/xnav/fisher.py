@@ -128,3 +128,41 @@ def principal_axes(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     w, v = np.linalg.eigh(0.5 * (cov + cov.T))
     order = np.argsort(w)[::-1]
     return np.sqrt(np.clip(w[order], 0, None)), v[:, order]
+
+
+def marginal_bound(fisher: np.ndarray, n_nuisance: int = 1) -> CramerRaoBound:
+    """Joint and one-at-a-time bounds with the first ``n_nuisance`` parameters marginalised.
+
+    :func:`cramer_rao` for several nuisances (one phase offset per pulsar, or per
+    instrument when instruments do not share it). The same treatment of directions
+    without information: their variance is infinite, never a pseudo-inverse's number.
+    """
+    fisher = np.asarray(fisher, float)
+    k = int(n_nuisance)
+    d = np.sqrt(np.diag(fisher))
+    if np.any(d == 0):
+        raise ValueError("a parameter has zero information (no exposure, or no lever arm)")
+    w, vec = np.linalg.eigh(fisher / np.outer(d, d))
+    null = w <= 1e-12 * w.max()
+    cov_full = (vec[:, ~null] / w[~null]) @ vec[:, ~null].T / np.outer(d, d)
+    unconstrained = (vec[:, null] ** 2).sum(axis=1) > 1e-12
+    cov_full[unconstrained, :] = np.inf
+    cov_full[:, unconstrained] = np.inf
+    return CramerRaoBound(fisher, cov_full[k:, k:], 1.0 / d[k:], k > 0)
+
+
+def gaussian_prior_information(jacobian: np.ndarray, covariance: np.ndarray) -> np.ndarray:
+    """Fisher information J^T C^-1 J that a Gaussian prior on y = y(theta) adds to theta.
+
+    ``covariance``: (M, M) covariance of the prior on y (e.g. the state at t0, m and m/s);
+    ``jacobian``: (M, P) d y / d theta at the prior's centre. Add the result to the
+    theta block of a Fisher matrix (a prior is information like any other, Van Trees).
+    """
+    J = np.asarray(jacobian, float)
+    C = np.asarray(covariance, float)
+    s = np.sqrt(np.diag(C))
+    if np.any(~np.isfinite(s)) or np.any(s <= 0):
+        raise ValueError("the prior covariance must have positive finite variances")
+    Cn = C / np.outer(s, s)
+    Js = J / s[:, None]
+    return Js.T @ np.linalg.solve(Cn, Js)
