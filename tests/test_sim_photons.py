@@ -90,6 +90,11 @@ def test_round_trip_spacecraft_barycentre_closes_below_1ns(setup):
     # 1 ns is the requirement; the budget is float64 rounding of ~1e4 s times (2 ps) and
     # of TDB seconds (~30 ps), the Chebyshev fit (checked < 0.1 ns) and the grid bound
     assert err.max() < 1 * NS
+    # and the timing chain's own inverse maps the barycentric times back to ours
+    from xnav.timing.barycentric import spacecraft_to_tdb, tdb_to_spacecraft
+    args = (setup["mjdref"], setup["traj"], setup["model"], setup["eph"])
+    back = tdb_to_spacecraft(spacecraft_to_tdb(tp, *args), *args)
+    assert np.abs(back - tp).max() < 1 * NS
     _, f, _ = _model_phase(setup, tp[:20_000], exact=True)  # the exact chain
     assert np.abs(_wrap(f - np.mod(ph[:20_000], 1.0))).max() / f0 < 0.2 * NS
 

@@ -12,6 +12,8 @@ chi-square of the paper's eq. (1) are :mod:`xnav.profile`'s.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 
@@ -26,6 +28,7 @@ def fold_stream(stream, rng, trajectories, model, ephemeris, nbins: int = 64, *,
     from xnav.timing.barycentric import spacecraft_to_tdb
 
     if every > 1:
+        stream = copy.copy(stream)  # thin a copy; the caller's stream is untouched
         stream.chunks = stream.chunks[::every]
     hist = np.zeros((len(trajectories), nbins))
     buf, nbuf, total = [], 0, 0

@@ -35,7 +35,7 @@ from __future__ import annotations
 import functools
 import math
 import tomllib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -137,7 +137,9 @@ def pulsed_rate_from_error_ratio(error_ratio: float, exposure_s: float, backgrou
     return c / 2 + math.sqrt(c * c / 4 + c * background_cps)
 
 
-# HXMT LE small-FoV CCDs (the default selection of HXMTDAS lepical), 0..95 overall.
+# HXMT LE small-FoV CCDs, 0..95 overall: the selection as listed in the HXMTDAS user
+# guide for LE small-FoV screening, transcribed without access to the CALDB here: check it
+# against the CALDB before relying on the exact ids (no timing result depends on them).
 _LE_SMALL_FOV = (0, 2, 3, 4, 6, 7, 8, 9, 10, 12, 14, 20, 22, 23, 24, 25, 26, 28, 29, 30, 32, 34,
                  35, 36, 38, 39, 40, 41, 42, 44, 46, 52, 54, 55, 56, 57, 58, 60, 61, 62, 64, 66,
                  67, 68, 70, 71, 72, 73, 74, 76, 78, 84, 86, 87, 88, 89, 90, 92, 93, 94)

@@ -20,11 +20,9 @@ MJDREFF = 0), not Insight-HXMT's mission reference (2012-01-01): TIME values of
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import math
-import os
 import sys
 import time as _time
 import tomllib
@@ -37,7 +35,7 @@ from xnav.constants import DAY_S
 from xnav.errors import XnavError
 from xnav.simulate import geometry, instruments as instr_mod, photons, templates
 from xnav.simulate.fitsstream import StreamingTableWriter
-from xnav.time import format_epoch, parse_epoch, to_mjd
+from xnav.time import format_epoch, parse_epoch
 
 #: The paper's Crab ephemeris (its Table 2), TEMPO2 keys.
 PAPER_CRAB_PAR = {
@@ -326,7 +324,7 @@ def _progress_bar(total, desc, enabled):
     return bar, bar.update
 
 
-def _events_cards(scn, inst, mjdref, gti_rec, model, exposure, n_events):
+def _events_cards(scn, inst, mjdref, gti_rec, model, exposure):
     ra, dec = math.degrees(model.ra), math.degrees(model.dec)
     tstart = float(gti_rec[0, 0]) if gti_rec.size else 0.0
     tstop = float(gti_rec[-1, 1]) if gti_rec.size else 0.0
@@ -426,7 +424,7 @@ def run_scenario(scn: Scenario, outdir, *, progress: bool | None = None,
         try:
             with atomic_output(path, overwrite=overwrite) as tmp:
                 with open(tmp, "wb") as fh:
-                    cards = _events_cards(scn, inst, mjdref, gti_rec, model, exposure, 0)
+                    cards = _events_cards(scn, inst, mjdref, gti_rec, model, exposure)
                     w = StreamingTableWriter(fh, cards)
                     w.begin_table("EVENTS", dtype, cards, units={"TIME": "s", "PI": "chan"})
                     for res in stream.generate(irng, threads=scn.threads,
@@ -493,7 +491,7 @@ def run_scenario(scn: Scenario, outdir, *, progress: bool | None = None,
 
 def _jsonable(x):
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items() if v is not None or True}
+        return {str(k): _jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [_jsonable(v) for v in x]
     if isinstance(x, (np.floating, np.integer)):
