@@ -127,3 +127,53 @@ def test_bad_scenario_file_is_refused(tmp_path, capsys):
     assert main(["--scenario", str(p), "-o", str(tmp_path / "o"), "-q"]) == 2
     err = capsys.readouterr().err
     assert "s.toml" in err and "sead" in err
+
+
+def test_scenario_file_with_user_instrument_noise_and_screening(tmp_path):
+    scn = tmp_path / "s.toml"
+    scn.write_text("""
+[simulation]
+start = "2017-09-05T07:00:00"
+end = "2017-09-05T08:00:00"
+seed = 3
+instruments = ["FAINT"]
+template = "sinusoid"
+apply_screening_factor = false
+
+[instrument.FAINT]
+base = "HE"
+pulsed_rate_cps = 20.0
+background_rate_cps = 100.0
+
+[screening]
+elevation_min_deg = 5.0
+saa_margin_after_s = 120.0
+
+[noise]
+clock_offset_s = 2e-3
+red_rms_s = 1e-5
+""")
+    out = tmp_path / "o"
+    assert main(["--scenario", str(scn), "-o", str(out), "-q", "--no-progress"]) == 0
+    truth = json.loads((out / "truth.json").read_text())
+    d = truth["summary"]["instruments"]["FAINT"]
+    assert d["screening_factor"] == 1.0
+    assert d["exposure_s"] == pytest.approx(truth["summary"]["geometry"]["geometric_exposure_s"])
+    assert truth["scenario"]["noise"]["clock_offset_s"] == 2e-3
+    assert truth["scenario"]["instrument"]["FAINT"]["pulsed_rate_cps"] == 20.0
+    assert truth["template"]["name"] == "sinusoid"
+    ev = read_events(out / "faint_evt.fits")
+    # the clock offset moves the recorded GTIs and events together
+    np.testing.assert_allclose(ev.gti, np.asarray(d["gti_tt_s"]) + 2e-3, atol=1e-9)
+    assert len(ev) == d["n_events"] > 0
+    assert ev.exposure == pytest.approx(d["exposure_s"])
+    # counts: Poisson around (20 + 100) counts/s over the good time (4 sigma)
+    assert abs(len(ev) - 120.0 * d["exposure_s"]) < 4 * np.sqrt(120.0 * d["exposure_s"])
+
+
+def test_help_lists_the_options(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "--instrument" in out and "--scenario" in out and "--template" in out

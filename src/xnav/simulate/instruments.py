@@ -66,7 +66,7 @@ class Instrument:
     pi_gain_kev: tuple[float, float]  # E = offset + slope * PI
     photon_index: float = 2.1  # Crab's power law (Kirsch et al. 2005), pulsed and unpulsed
     screening_factor: float = 1.0
-    elevation_min_deg: float = 12.0
+    elevation_min_deg: float | None = None  # None: the scenario's screening limit
     telescope: str = "HXMT"
     source: str = ""
 
@@ -225,7 +225,7 @@ def instrument_from_dict(d: dict, where: str) -> Instrument:
         d["pi_range"] = tuple(int(x) for x in d["pi_range"])
         for k in ("pulsed_rate_cps", "background_rate_cps", "photon_index",
                   "screening_factor", "elevation_min_deg"):
-            if k in d:
+            if k in d and d[k] is not None:
                 d[k] = float(d[k])
     except (TypeError, ValueError, KeyError) as exc:
         raise XnavError(f"{where}: bad value ({exc}); see the Instrument fields "

@@ -119,9 +119,10 @@ class Scenario:
         if self.orbit_file:
             orbit["file"] = self.orbit_file
         pulsar = {"par_file": self.par_file} if self.par_file else {"par": self.par}
+        insts = {i.name: {k: v for k, v in i.describe().items() if v is not None}
+                 for i in self.instruments}  # TOML has no null
         return {"simulation": sim, "orbit": orbit, "pulsar": pulsar,
-                "screening": d["screening"], "noise": d["noise"],
-                "instrument": {i.name: i.describe() for i in self.instruments}}
+                "screening": d["screening"], "noise": d["noise"], "instrument": insts}
 
     # ---------------------------------------------------------------- pieces
     def times(self) -> tuple[int, float, float, float]:
@@ -404,7 +405,8 @@ def run_scenario(scn: Scenario, outdir, *, progress: bool | None = None,
         photons.check_rates(inst)
         factor = inst.screening_factor if scn.apply_screening_factor else 1.0
         gti_geo = good.gti
-        if inst.elevation_min_deg != scn.screening.elevation_min_deg:
+        if (inst.elevation_min_deg is not None
+                and inst.elevation_min_deg != scn.screening.elevation_min_deg):
             gti_geo = geometry.good_time_intervals(
                 traj, direction, t0, t1, scn.screening,
                 elevation_min_deg=inst.elevation_min_deg).gti
