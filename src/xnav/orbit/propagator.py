@@ -427,6 +427,29 @@ class _Context:
                          int(force.moon), int(force.drag), int(force.srp), int(stm)],
                         dtype=np.int64)
 
+    def _sun_moon(self, times: np.ndarray):
+        """Geocentric Sun and Moon (GCRS, m) at TT ``times``.
+
+        The ephemeris is read on a 60 s grid only and Hermite-interpolated (positions and
+        velocities) to the stage times: for the Moon (the fastest, w = 2.7e-6 rad/s) the
+        cubic Hermite error is (w h)^4 r / 384 ~ 1e-9 m; the Chebyshev evaluation of
+        jplephem is the costly part (~3 us per time and body)."""
+        lo, hi = float(np.min(times)), float(np.max(times))
+        n = max(int(np.ceil((hi - lo) / 60.0)), 1) + 1
+        grid = np.linspace(lo, hi, n) if hi > lo else np.array([lo, lo + 1.0])
+        t_tdb = grid + self._dtdb(grid)
+        re, ve = self.eph.posvel("earth", self.mjdref, t_tdb)
+        out = []
+        for body, on in (("sun", self.force.sun or self.force.drag or self.force.srp),
+                         ("moon", self.force.moon)):
+            if not on:
+                out.append(np.zeros((times.size, 3)))
+                continue
+            rb, vb = self.eph.posvel(body, self.mjdref, t_tdb)
+            traj = Trajectory(self.mjdref, grid, rb - re, vb - ve, source=f"ephemeris {body}")
+            out.append(traj.interpolate(np.clip(times, grid[0], grid[-1]))[0])
+        return out[0], out[1]
+
     def tables(self, times: np.ndarray):
         """GCRS->ITRS matrices, geocentric Sun and Moon, Earth rotation vector at times."""
         R = self.eop.gcrs_to_itrs_matrix(times)
@@ -435,12 +458,7 @@ class _Context:
         sun = np.zeros((n, 3))
         moon = np.zeros((n, 3))
         if self.eph is not None:
-            t_tdb = times + self._dtdb(times)
-            earth = self.eph.position("earth", self.mjdref, t_tdb)
-            if self.force.sun or self.force.drag or self.force.srp:
-                sun = self.eph.position("sun", self.mjdref, t_tdb) - earth
-            if self.force.moon:
-                moon = self.eph.position("moon", self.mjdref, t_tdb) - earth
+            sun, moon = self._sun_moon(times)
         return (np.ascontiguousarray(R), np.ascontiguousarray(sun),
                 np.ascontiguousarray(moon), np.ascontiguousarray(omega))
 
