@@ -23,6 +23,8 @@ from xnav.simulate import geometry
 from xnav.simulate.instruments import DEFAULT_GEOMETRIC_EXPOSURE_S, get_instrument
 from xnav.simulate.scenario import Scenario, true_orbit
 
+pytestmark = pytest.mark.validation
+
 
 @pytest.mark.slow
 def test_default_geometry_exposure_and_independent_gti_check():

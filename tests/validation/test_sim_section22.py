@@ -23,11 +23,14 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from xnav.simulate import analysis, geometry, photons
 from xnav.simulate.instruments import get_instrument
 from xnav.simulate.scenario import Scenario, format_par, true_orbit
 from xnav.simulate.templates import get_template
+
+pytestmark = pytest.mark.validation
 
 
 def test_200m_semi_major_axis_error_drifts_50km_and_lowers_the_significance(tmp_path):
