@@ -15,6 +15,8 @@ from xnav.orbit.forces.gravity import (
     accel_and_gradient_itrs_many,
     accel_itrs,
     accel_itrs_many,
+    accel_itrs_prepared,
+    prepare_coefficients,
     read_egm,
     read_icgem,
 )
@@ -121,15 +123,27 @@ def test_sectorial_c22_s22_closed_form(field):
     assert np.allclose(a, expected, rtol=1e-13, atol=1e-22)
 
 
+def close(a, b):
+    """Same result up to the summation order of the two code paths (a few ulp of |a|)."""
+    scale = np.max(np.linalg.norm(np.atleast_2d(b), axis=-1))
+    return np.abs(np.asarray(a) - np.asarray(b)).max() <= 4e-16 * scale
+
+
 def test_many_equals_single_and_order_limit(field):
     rng = np.random.default_rng(3)
     pts = random_points(rng, 20)
     many = accel_itrs_many(pts, field.gm, field.radius, field.C, field.S, 70, 70)
+    K = prepare_coefficients(field.C, field.S, 70)
     for k in (0, 7, 19):
-        assert np.array_equal(many[k], accel_itrs(pts[k], field.gm, field.radius, field.C,
-                                                  field.S, 70, 70))
+        single = accel_itrs(pts[k], field.gm, field.radius, field.C, field.S, 70, 70)
+        assert close(many[k], single)
+        assert np.array_equal(accel_itrs_prepared(pts[k], field.gm, field.radius, K, 70, 70),
+                              many[k])
         assert np.array_equal(field.acceleration(pts[k]), many[k])
     assert np.array_equal(field.acceleration(pts), many)
+    # a lower degree from the same prepared table equals the truncated field's
+    assert close(accel_itrs_prepared(pts[0], field.gm, field.radius, K, 30, 20),
+                 accel_itrs(pts[0], field.gm, field.radius, field.C, field.S, 30, 20))
     # mmax = 10 equals the field with the orders above 10 zeroed
     C, S = field.C.copy(), field.S.copy()
     C[:, 11:] = 0.0
@@ -148,7 +162,9 @@ def test_gradient_against_central_differences(field):
                      random_points(rng, 2, 2e7, 4.2e7)])
     for r in pts:
         a, G = accel_and_gradient_itrs(r, field.gm, field.radius, field.C, field.S, 70, 70)
-        assert np.array_equal(a, field.acceleration(r))
+        assert close(a, field.acceleration(r))
+        a2, G2 = field.acceleration_and_gradient(r)  # the prepared-coefficient path
+        assert close(a2, a) and np.abs(G2 - G).max() <= 1e-14 * np.abs(G).max()
         h = 2.0  # m. Truncation h^2 |a'''| / 6 ~ 1e-19; rounding eps |a| / h ~ 4e-16 1/s^2
         fd = np.empty((3, 3))
         for j in range(3):
@@ -160,7 +176,7 @@ def test_gradient_against_central_differences(field):
         assert np.allclose(G, G.T, rtol=0, atol=1e-12 * scale)
         assert abs(np.trace(G)) <= 1e-12 * scale  # Laplace: the field is harmonic
     am, Gm = accel_and_gradient_itrs_many(pts, field.gm, field.radius, field.C, field.S, 70, 70)
-    a1, G1 = field.acceleration_and_gradient(pts[3])
+    a1, G1 = accel_and_gradient_itrs(pts[3], field.gm, field.radius, field.C, field.S, 70, 70)
     assert np.array_equal(am[3], a1) and np.array_equal(Gm[3], G1)
 
 
@@ -176,6 +192,8 @@ def test_stable_to_degree_240_at_the_poles_and_kaula():
         a240 = accel_itrs_many(pts, f.gm, f.radius, f.C, f.S, 240, 240)
         assert np.all(np.isfinite(a240))
         _, G = accel_and_gradient_itrs(pts[-4], f.gm, f.radius, f.C, f.S, 240, 240)
+        assert np.all(np.isfinite(G))
+        _, G = f.acceleration_and_gradient(pts[-3])
         assert np.all(np.isfinite(G))
     # at 300 km the degree-n part follows Kaula's rule sigma_n = 1e-5 / n^2:
     # rms |a_n| ~ GM/R^2 sqrt((n+1)(2n+1)) (R/r)^(n+2) sqrt(2n+1) sigma_n (radial + horizontal)

@@ -52,11 +52,16 @@ i.e. metres along-track within a day: pass the epoch of the data. Orekit counts 
 noon (12:00 TT) of the yyyymmdd date, xnav from 00:00; that half day moves the
 coefficients by < 2e-12 (see the validation tests).
 
-Speed (one core, 70x70, numba, measured by ``benchmarks/bench_gravity.py``): ~12-16 us
-per acceleration, ~35 us with the gradient. The harmonics are filled degree by degree,
-orders innermost, so that the loops vectorise instead of waiting on the latency of the
-three-term recursion; ``fastmath`` is limited to contraction and reassociation (no
-``nnan``/``ninf``), which changes results at the 1e-16 level only.
+Speed (one core, 70x70, numba, CPU time measured by ``benchmarks/bench_gravity.py`` on
+a shared 2-core machine): ``accel_itrs`` ~15 us per call; with the coefficients prepared
+once per field (``prepare_coefficients``, ``GravityField.prepared``: the normalisation
+factors multiplied into C and S) ``accel_itrs_prepared`` ~8 us and ``accel_itrs_many``
+~7 us per point; the gradient ~37 us, ~23 us prepared. Gravitas (EGM96, C++) took 27 us
+per point and Orekit ~55 us per call (through JPype) in the same run. The harmonics are
+filled degree by degree, orders innermost, so that the loops vectorise instead of
+waiting on the latency of the three-term recursion; ``fastmath`` is limited to
+contraction and reassociation (no ``nnan``/``ninf``), which changes results at the
+1e-16 level only.
 """
 
 from __future__ import annotations
@@ -65,6 +70,7 @@ import math
 import os
 import re
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -207,14 +213,12 @@ def accel_itrs(r, gm, radius, C, S, nmax, mmax):
 
 @njit(cache=True, fastmath=_FM)
 def accel_itrs_many(r, gm, radius, C, S, nmax, mmax):
-    """:func:`accel_itrs` at each row of ``r`` (N, 3); returns (N, 3)."""
-    sq, isq = _sqrt_table(2 * nmax + 8)
-    V = np.empty((nmax + 3, nmax + 3))
-    W = np.empty((nmax + 3, nmax + 3))
-    out = np.empty((r.shape[0], 3))
-    for i in range(r.shape[0]):
-        out[i] = _accel_core(r[i], gm, radius, C, S, nmax, mmax, sq, isq, V, W)
-    return out
+    """:func:`accel_itrs` at each row of ``r`` (N, 3); returns (N, 3).
+
+    Prepares the coefficients once (:func:`prepare_coefficients`) for the whole batch.
+    """
+    K = prepare_coefficients(C, S, nmax)
+    return accel_itrs_prepared_many(r, gm, radius, K, nmax, mmax)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -287,6 +291,186 @@ def accel_and_gradient_itrs_many(r, gm, radius, C, S, nmax, mmax):
     for i in range(r.shape[0]):
         a[i], G[i] = accel_and_gradient_itrs(r[i], gm, radius, C, S, nmax, mmax)
     return a, G
+
+
+# ----------------------------------------------------------------- prepared coefficients
+# The factors N_nm / N_{n+1,m'} (and their second-order counterparts) depend only on
+# (n, m): multiplied into the coefficients once per field, they leave the per-position
+# work to the recursion and one multiply-add per term (about twice as fast at 70x70).
+@njit(cache=True, fastmath=_FM)
+def prepare_coefficients(C, S, nmax):
+    """(nmax+1, 6, nmax+2) products of C, S with the acceleration factors, for
+    :func:`accel_itrs_prepared`: rows C f1, S f1, C fm, S fm, C f0, S f0 (x2 where the
+    kernel halves)."""
+    sq, isq = _sqrt_table(2 * nmax + 8)
+    K = np.zeros((nmax + 1, 6, nmax + 2))
+    for n in range(nmax + 1):
+        q = sq[2 * n + 1] * isq[2 * n + 3]
+        for m in range(n + 1):
+            f1 = q * sq[n + m + 2] * sq[n + m + 1]
+            fm = q * sq[n - m + 2] * sq[n - m + 1]
+            f0 = 2.0 * q * sq[n + m + 1] * sq[n - m + 1]
+            if m == 0:
+                f1 *= 2.0 * isq[2]
+                fm = 0.0
+            elif m == 1:
+                fm *= sq[2]
+            c = C[n, m]
+            s = S[n, m]
+            K[n, 0, m] = c * f1
+            K[n, 1, m] = s * f1
+            K[n, 2, m] = c * fm
+            K[n, 3, m] = s * fm
+            K[n, 4, m] = c * f0
+            K[n, 5, m] = s * f0
+    return K
+
+
+@njit(cache=True, fastmath=_FM)
+def _accel_prepared_filled(gm, radius, K, nmax, mmax, V, W):
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    for n in range(nmax, -1, -1):
+        Vn = V[n + 1]
+        Wn = W[n + 1]
+        k = K[n]
+        c1 = k[0]
+        s1 = k[1]
+        cm = k[2]
+        sm = k[3]
+        c0 = k[4]
+        s0 = k[5]
+        sx = -c1[0] * Vn[1]
+        sy = -c1[0] * Wn[1]
+        sz = -c0[0] * Vn[0]
+        for m in range(1, min(n, mmax) + 1):
+            vp = Vn[m + 1]
+            wp = Wn[m + 1]
+            vm = Vn[m - 1]
+            wm = Wn[m - 1]
+            sx += -c1[m] * vp - s1[m] * wp + cm[m] * vm + sm[m] * wm
+            sy += -c1[m] * wp + s1[m] * vp - cm[m] * wm + sm[m] * vm
+            sz -= c0[m] * Vn[m] + s0[m] * Wn[m]
+        ax += sx
+        ay += sy
+        az += sz
+    f = 0.5 * gm / (radius * radius)
+    out = np.empty(3)
+    out[0] = f * ax
+    out[1] = f * ay
+    out[2] = f * az
+    return out
+
+
+@njit(cache=True, fastmath=_FM)
+def accel_itrs_prepared(r, gm, radius, K, nmax, mmax):
+    """:func:`accel_itrs` with ``K = prepare_coefficients(C, S, nmax_K)``, nmax <= nmax_K."""
+    mmax = min(mmax, nmax)
+    sq, isq = _sqrt_table(2 * nmax + 8)
+    V = np.empty((nmax + 3, nmax + 3))
+    W = np.empty((nmax + 3, nmax + 3))
+    _harmonics(r[0], r[1], r[2], radius, nmax + 1, mmax + 1, sq, isq, V, W)
+    return _accel_prepared_filled(gm, radius, K, nmax, mmax, V, W)
+
+
+@njit(cache=True, fastmath=_FM)
+def accel_itrs_prepared_many(r, gm, radius, K, nmax, mmax):
+    """:func:`accel_itrs_prepared` at each row of ``r`` (N, 3)."""
+    mmax = min(mmax, nmax)
+    sq, isq = _sqrt_table(2 * nmax + 8)
+    V = np.empty((nmax + 3, nmax + 3))
+    W = np.empty((nmax + 3, nmax + 3))
+    out = np.empty((r.shape[0], 3))
+    for i in range(r.shape[0]):
+        _harmonics(r[i, 0], r[i, 1], r[i, 2], radius, nmax + 1, mmax + 1, sq, isq, V, W)
+        out[i] = _accel_prepared_filled(gm, radius, K, nmax, mmax, V, W)
+    return out
+
+
+@njit(cache=True, fastmath=_FM)
+def prepare_gradient_coefficients(C, S, nmax):
+    """(nmax+1, 5, nmax+1) complex: (C - iS) times the factors of the second-derivative
+    ladder terms d+d+, d+d-, d+dz, d-d-, d-dz (signs included), for
+    :func:`accel_and_gradient_itrs_prepared`."""
+    sq, isq = _sqrt_table(2 * nmax + 12)
+    KG = np.zeros((nmax + 1, 5, nmax + 1), dtype=np.complex128)
+    for n in range(nmax + 1):
+        q2 = sq[2 * n + 1] * isq[2 * n + 5]
+        for m in range(n + 1):
+            cs = complex(C[n, m], -S[n, m])
+            a1 = sq[n + m + 1] * sq[n + m + 2]
+            b1 = sq[n - m + 1] * sq[n - m + 2]
+            half = 1.0 if m > 0 else isq[2]
+            KG[n, 0, m] = cs * (half * q2 * a1 * sq[n + m + 3] * sq[n + m + 4])
+            KG[n, 1, m] = -cs * (q2 * a1 * b1)
+            KG[n, 2, m] = cs * (half * q2 * a1 * sq[n + m + 3] * sq[n - m + 1])
+            if m >= 2:
+                f = q2 * b1 * sq[n - m + 3] * sq[n - m + 4]
+                if m == 2:
+                    f *= sq[2]
+                KG[n, 3, m] = cs * f
+                KG[n, 4, m] = -cs * (q2 * sq[n + m + 1] * sq[n - m + 1] * sq[n - m + 2]
+                                     * sq[n - m + 3])
+            elif m == 1:
+                KG[n, 3, m] = -cs * (q2 * sq[n + 2] * sq[n + 3] * sq[n] * sq[n + 1])
+                KG[n, 4, m] = -cs * (q2 * (n + 2) * sq[n] * sq[n + 1] * sq[2])
+            else:
+                KG[n, 3, m] = cs * (q2 * isq[2] * sq[n + 1] * sq[n + 2] * sq[n + 3] * sq[n + 4])
+                KG[n, 4, m] = cs * (q2 * isq[2] * (n + 1) * sq[n + 2] * sq[n + 3])
+    return KG
+
+
+@njit(cache=True, fastmath=_FM)
+def accel_and_gradient_itrs_prepared(r, gm, radius, K, KG, nmax, mmax):
+    """:func:`accel_and_gradient_itrs` with prepared coefficients (``prepare_coefficients``
+    and ``prepare_gradient_coefficients`` of the same field, degree >= nmax)."""
+    mmax = min(mmax, nmax)
+    sq, isq = _sqrt_table(2 * nmax + 12)
+    V = np.empty((nmax + 3, nmax + 3))
+    W = np.empty((nmax + 3, nmax + 3))
+    _harmonics(r[0], r[1], r[2], radius, nmax + 2, mmax + 2, sq, isq, V, W)
+    acc = _accel_prepared_filled(gm, radius, K, nmax, mmax, V, W)
+    gpp = 0j
+    gpm = 0j
+    gmm = 0j
+    gpz = 0j
+    gmz = 0j
+    for n in range(nmax, -1, -1):
+        Vn = V[n + 2]
+        Wn = W[n + 2]
+        k = KG[n]
+        kpp = k[0]
+        kpm = k[1]
+        kpz = k[2]
+        kmm = k[3]
+        kmz = k[4]
+        gpp += kpp[0] * complex(Vn[2], Wn[2])
+        gpm += kpm[0] * complex(Vn[0], Wn[0])
+        gpz += kpz[0] * complex(Vn[1], Wn[1])
+        gmm += kmm[0] * complex(Vn[2], -Wn[2])
+        gmz += kmz[0] * complex(Vn[1], -Wn[1])
+        if n >= 1 and mmax >= 1:
+            gpp += kpp[1] * complex(Vn[3], Wn[3])
+            gpm += kpm[1] * complex(Vn[1], Wn[1])
+            gpz += kpz[1] * complex(Vn[2], Wn[2])
+            gmm += kmm[1] * complex(Vn[1], -Wn[1])
+            gmz += kmz[1] * complex(Vn[0], Wn[0])
+        for m in range(2, min(n, mmax) + 1):
+            gpp += kpp[m] * complex(Vn[m + 2], Wn[m + 2])
+            gpm += kpm[m] * complex(Vn[m], Wn[m])
+            gpz += kpz[m] * complex(Vn[m + 1], Wn[m + 1])
+            gmm += kmm[m] * complex(Vn[m - 2], Wn[m - 2])
+            gmz += kmz[m] * complex(Vn[m - 1], Wn[m - 1])
+    f = gm / (radius * radius * radius)
+    G = np.empty((3, 3))
+    G[0, 0] = f * 0.25 * (gpp.real + 2.0 * gpm.real + gmm.real)
+    G[1, 1] = f * -0.25 * (gpp.real - 2.0 * gpm.real + gmm.real)
+    G[2, 2] = f * -gpm.real
+    G[0, 1] = G[1, 0] = f * 0.25 * (gpp.imag - gmm.imag)
+    G[0, 2] = G[2, 0] = f * 0.5 * (gpz.real + gmz.real)
+    G[1, 2] = G[2, 1] = f * 0.5 * (gpz.imag - gmz.imag)
+    return acc, G
 
 
 # ----------------------------------------------------------------------------- field
@@ -362,21 +546,32 @@ class GravityField:
         m = n if mmax is None else min(int(mmax), n)
         return n, m
 
+    @cached_property
+    def prepared(self) -> np.ndarray:
+        """:func:`prepare_coefficients` of this field (computed once, then kept)."""
+        return prepare_coefficients(self.C, self.S, self.nmax)
+
+    @cached_property
+    def prepared_gradient(self) -> np.ndarray:
+        """:func:`prepare_gradient_coefficients` of this field (computed once, then kept)."""
+        return prepare_gradient_coefficients(self.C, self.S, self.nmax)
+
     def acceleration(self, r_itrs, nmax: int | None = None, mmax: int | None = None) -> np.ndarray:
         """Acceleration (m/s^2) at ITRS positions ``r_itrs`` (m), shape (3,) or (N, 3)."""
         n, m = self._degrees(nmax, mmax)
         r = np.ascontiguousarray(r_itrs, dtype=np.float64)
         if r.ndim == 1:
-            return accel_itrs(r, self.gm, self.radius, self.C, self.S, n, m)
-        return accel_itrs_many(r.reshape(-1, 3), self.gm, self.radius, self.C, self.S,
-                               n, m).reshape(r.shape)
+            return accel_itrs_prepared(r, self.gm, self.radius, self.prepared, n, m)
+        return accel_itrs_prepared_many(r.reshape(-1, 3), self.gm, self.radius, self.prepared,
+                                        n, m).reshape(r.shape)
 
     def acceleration_and_gradient(self, r_itrs, nmax: int | None = None,
                                   mmax: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Acceleration (3,) m/s^2 and gradient d a / d r (3, 3) 1/s^2 at one ITRS position."""
         n, m = self._degrees(nmax, mmax)
         r = np.ascontiguousarray(r_itrs, dtype=np.float64)
-        return accel_and_gradient_itrs(r, self.gm, self.radius, self.C, self.S, n, m)
+        return accel_and_gradient_itrs_prepared(r, self.gm, self.radius, self.prepared,
+                                                self.prepared_gradient, n, m)
 
 
 # ----------------------------------------------------------------------------- readers
