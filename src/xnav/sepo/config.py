@@ -1,0 +1,231 @@
+"""The navigator's configuration: one TOML file (tomllib), command-line overrides, and the
+checks that run before any work.
+
+Layout (every table but ``[inputs]`` optional; units in the key names)::
+
+    [inputs]
+    events = ["le_evt.fits", "me_evt.fits"]   # one file per instrument
+    par = "pulsar.par"
+    # orbit = "orbit.fits"                    # seed the prior from this file's state at t0
+
+    [prior]                                   # elements at t0 (GCRS osculating)
+    epoch = "2017-09-05T07:59:00"             # UTC; default: the end of the data
+    a_km = 6922.8781
+    e = 0.00181017
+    i_deg = 42.9715
+    raan_deg = 207.0229
+    argp_deg = 116.9049
+    M_deg = 22.5215
+
+    [force_model]                             # xnav.orbit.propagator.ForceModel fields
+    gravity_degree = 70
+    [propagation]
+    step_s = 60
+
+    [grid]                                    # deviations from the prior: [min, max, step]
+    a_m = [-200, 200, 20]
+    e = [-0.0018, 0.0182, 0.001]
+    i_deg = [-0.5, 0.5, 0.05]
+    raan_deg = [-1, 1, 0.1]
+    argp_deg = [-1, 1, 0.1]
+    M_deg = [-1, 1, 0.1]
+
+    [statistic]
+    kind = "chi2"                             # chi2 (the paper's) | z2 | htest
+    n_bins = 50                               # the paper does not state its bin count
+    n_harmonics = 2                           # for z2
+
+    [navigation]
+    bootstrap = 10
+    max_iterations = 8
+    seed = 1
+    tolerance = 1e-6                          # engine vs photon-level, relative
+
+Relative paths are taken from the folder of the TOML file.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from xnav.errors import XnavError
+from xnav.sepo.scan import Grid
+from xnav.sepo.statistics import Statistic
+
+ELEMENT_KEYS = ("a_km", "e", "i_deg", "raan_deg", "argp_deg", "M_deg")
+GRID_KEYS = ("a_m", "e", "i_deg", "raan_deg", "argp_deg", "M_deg")
+_TABLES = {
+    "inputs": {"events", "par", "orbit"},
+    "prior": {"epoch", *ELEMENT_KEYS},
+    "force_model": None,  # checked by ForceModel
+    "propagation": {"step_s"},
+    "grid": set(GRID_KEYS),
+    "statistic": {"kind", "n_bins", "n_harmonics"},
+    "navigation": {"bootstrap", "max_iterations", "seed", "tolerance"},
+}
+
+
+@dataclass
+class NavigationConfig:
+    source: str
+    events: list[Path]
+    par: Path
+    orbit: Path | None = None
+    epoch: str | None = None
+    elements: np.ndarray | None = None  # SI (m, rad)
+    force_model: dict = field(default_factory=dict)
+    step_s: float = 60.0
+    grid: Grid = field(default_factory=Grid.paper)
+    statistic: Statistic = field(default_factory=Statistic)
+    bootstrap: int = 10
+    max_iterations: int = 8
+    seed: int = 1
+    tolerance: float = 1e-6
+
+    def settings(self) -> dict:
+        return {
+            "events": [str(p) for p in self.events], "par": str(self.par),
+            "orbit": None if self.orbit is None else str(self.orbit), "epoch": self.epoch,
+            "prior_elements": None if self.elements is None else _display_elements(self.elements),
+            "force_model": dict(self.force_model), "step_s": self.step_s,
+            "grid": self.grid.as_dict(), "statistic": self.statistic.as_dict(),
+            "bootstrap": self.bootstrap, "max_iterations": self.max_iterations,
+            "seed": self.seed, "tolerance": self.tolerance,
+        }
+
+
+def _display_elements(el) -> dict:
+    return {"a_km": el[0] / 1e3, "e": el[1], "i_deg": math.degrees(el[2]),
+            "raan_deg": math.degrees(el[3]), "argp_deg": math.degrees(el[4]),
+            "M_deg": math.degrees(el[5])}
+
+
+def elements_from_table(t: dict, where: str) -> np.ndarray:
+    missing = [k for k in ELEMENT_KEYS if k not in t]
+    if missing:
+        raise XnavError(f"{where}: missing {', '.join(missing)} (give all six elements, or "
+                        "[inputs] orbit to seed the prior from an orbit file)")
+    try:
+        v = [float(t[k]) for k in ELEMENT_KEYS]
+    except (TypeError, ValueError):
+        raise XnavError(f"{where}: the elements must be numbers") from None
+    el = np.array([v[0] * 1e3, v[1], *(math.radians(x) for x in v[2:])])
+    if not (el[0] > 6.4e6 and 0 <= el[1] < 1 and np.all(np.isfinite(el))):
+        raise XnavError(f"{where}: a_km = {v[0]} and e = {v[1]} do not describe an Earth orbit "
+                        "(need a_km > 6400 and 0 <= e < 1)")
+    return el
+
+
+def _number(x, where, kind=float):
+    try:
+        return kind(x)
+    except (TypeError, ValueError):
+        raise XnavError(f"{where}: expected a number, got {x!r}") from None
+
+
+def load_config(path) -> NavigationConfig:
+    """Read and check a navigation TOML file (raises XnavError naming file and field)."""
+    path = Path(path)
+    if not path.is_file():
+        raise XnavError(f"{path}: configuration file not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise XnavError(f"{path}: not valid TOML ({exc})") from None
+    return config_from_tables(data, str(path), base=path.parent)
+
+
+def config_from_tables(data: dict, source: str, base: Path = Path(".")) -> NavigationConfig:
+    for name, table in data.items():
+        if name not in _TABLES:
+            raise XnavError(f"{source}: unknown table [{name}] (known: {', '.join(_TABLES)})")
+        if not isinstance(table, dict):
+            raise XnavError(f"{source}: [{name}] must be a table")
+        known = _TABLES[name]
+        if known is not None:
+            bad = sorted(set(table) - known)
+            if bad:
+                raise XnavError(f"{source}: [{name}] unknown key(s) {', '.join(bad)} "
+                                f"(known: {', '.join(sorted(known))})")
+    inputs = data.get("inputs", {})
+    ev = inputs.get("events")
+    if ev is None:
+        raise XnavError(f"{source}: [inputs] events is required (a list of event files)")
+    ev = [ev] if isinstance(ev, str) else list(ev)
+    if "par" not in inputs:
+        raise XnavError(f"{source}: [inputs] par is required (the pulsar's .par file)")
+    cfg = NavigationConfig(source=source, events=[base / p for p in ev], par=base / inputs["par"],
+                           orbit=base / inputs["orbit"] if inputs.get("orbit") else None)
+    prior = data.get("prior", {})
+    cfg.epoch = prior.get("epoch")
+    if any(k in prior for k in ELEMENT_KEYS):
+        cfg.elements = elements_from_table(prior, f"{source} [prior]")
+    cfg.force_model = dict(data.get("force_model", {}))
+    prop = data.get("propagation", {})
+    cfg.step_s = _number(prop.get("step_s", 60.0), f"{source} [propagation] step_s")
+    g = data.get("grid", {})
+    default = Grid.paper()
+    lo, hi, st = default.lo.copy(), default.hi.copy(), default.step.copy()
+    for k, key in enumerate(GRID_KEYS):
+        if key in g:
+            v = g[key]
+            if not (isinstance(v, list) and len(v) == 3):
+                raise XnavError(f"{source} [grid] {key}: expected [min, max, step]")
+            v = [_number(x, f"{source} [grid] {key}") for x in v]
+            fac = 1.0 if key in ("a_m", "e") else math.pi / 180
+            lo[k], hi[k], st[k] = (x * fac for x in v)
+    cfg.grid = Grid(lo, hi, st)
+    s = data.get("statistic", {})
+    cfg.statistic = Statistic(str(s.get("kind", "chi2")), _number(s.get("n_bins", 50), f"{source} [statistic] n_bins", int),
+                              _number(s.get("n_harmonics", 2), f"{source} [statistic] n_harmonics", int))
+    nav = data.get("navigation", {})
+    cfg.bootstrap = _number(nav.get("bootstrap", 10), f"{source} [navigation] bootstrap", int)
+    cfg.max_iterations = _number(nav.get("max_iterations", 8), f"{source} [navigation] max_iterations", int)
+    cfg.seed = _number(nav.get("seed", 1), f"{source} [navigation] seed", int)
+    cfg.tolerance = _number(nav.get("tolerance", 1e-6), f"{source} [navigation] tolerance")
+    if cfg.bootstrap < 2:
+        raise XnavError(f"{source} [navigation] bootstrap = {cfg.bootstrap}: need >= 2 replicates for an error")
+    if cfg.max_iterations < 1:
+        raise XnavError(f"{source} [navigation] max_iterations must be >= 1")
+    if not (cfg.step_s > 0):
+        raise XnavError(f"{source} [propagation] step_s must be > 0")
+    return cfg
+
+
+def apply_overrides(cfg: NavigationConfig, *, events=None, prior=None, par=None,
+                    statistic=None, bootstrap=None) -> NavigationConfig:
+    """Command-line overrides: ``prior`` is an orbit file, or 'a_km,e,i,raan,argp,M'."""
+    cfg = replace(cfg)
+    if events:
+        cfg.events = [Path(p) for p in events]
+    if par:
+        cfg.par = Path(par)
+    if prior:
+        if Path(prior).exists():
+            cfg.orbit, cfg.elements = Path(prior), None
+        else:
+            parts = prior.split(",")
+            if len(parts) != 6:
+                raise XnavError(f"--prior {prior!r}: give an orbit file or six comma-separated "
+                                "elements a_km,e,i_deg,raan_deg,argp_deg,M_deg")
+            cfg.elements = elements_from_table(dict(zip(ELEMENT_KEYS, parts)), "--prior")
+    if statistic:
+        cfg.statistic = Statistic(statistic, cfg.statistic.n_bins, cfg.statistic.n_harmonics)
+    if bootstrap is not None:
+        cfg.bootstrap = int(bootstrap)
+    return cfg
+
+
+def check_files(cfg: NavigationConfig) -> None:
+    for p, what in [(p, "event file") for p in cfg.events] + [(cfg.par, "par file")] + (
+            [(cfg.orbit, "orbit file")] if cfg.orbit else []):
+        if not Path(p).is_file():
+            raise XnavError(f"{cfg.source}: {what} {p} not found: fix the path in [inputs]")
+    if cfg.elements is None and cfg.orbit is None:
+        raise XnavError(f"{cfg.source}: no prior orbit: give the six elements in [prior] or "
+                        "an orbit file in [inputs] orbit (or --prior)")

@@ -1,0 +1,209 @@
+"""From a configuration to a navigation: read and check every input, propagate the
+candidates, phase the photons once, build the engines, run the scans.
+
+All checks (files, pulsar identity, grid around the prior, prior epoch covered, events
+inside the orbit) run in :func:`prepare` before anything expensive. The orbit-dependent
+part of the barycentric correction that the engine needs (``u = n / c + v_E / c^2`` and
+the spin frequency at the photons' TDB) comes from :func:`xnav.timing.barycentric.exact_correction`
+evaluated with the reference (prior) orbit; the photons' reference phases from
+:func:`xnav.timing.barycentric.spacecraft_to_tdb` and :meth:`TimingModel.phase`, streamed
+in blocks of ``BLOCK`` photons so that memory stays bounded by the event list itself.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from xnav.constants import C_M_S
+from xnav.errors import XnavError
+from xnav.sepo.config import NavigationConfig, check_files
+from xnav.sepo.engine import DelayGeometry, SignificanceEngine
+from xnav.sepo.scan import InstrumentInput, navigate
+from xnav.trajectory import Trajectory
+
+BLOCK = 4_000_000
+MAX_POINTING_OFFSET_DEG = 0.5
+PROPAGATION_MARGIN_S = 120.0
+
+
+def sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@dataclass
+class Prepared:
+    cfg: NavigationConfig
+    mjdref: int
+    t0: float
+    t_start: float
+    t_stop: float
+    model: object
+    ephemeris: object
+    force: object
+    prior: np.ndarray
+    names: list
+    times: list  # TT s since mjdref, one array per instrument
+    hashes: dict = field(default_factory=dict)
+    reference: Trajectory | None = None
+    phases: list = field(default_factory=list)
+
+    # ------------------------------------------------------------------ orbits
+    def family(self, elements) -> list[Trajectory]:
+        """Candidate orbits (elements at t0, (K, 6)) propagated over the data span."""
+        from xnav.orbit.elements import elements_to_state_many
+        from xnav.orbit.propagator import propagate_batch
+
+        els = np.atleast_2d(np.asarray(elements, dtype=np.float64))
+        r, v = elements_to_state_many(els)
+        states = np.concatenate([r, v], axis=1)
+        parts = []
+        lo = self.t_start - PROPAGATION_MARGIN_S
+        hi = self.t_stop + PROPAGATION_MARGIN_S
+        if lo < self.t0:
+            parts.append(propagate_batch(states, self.mjdref, self.t0, lo, step=self.cfg.step_s,
+                                         force=self.force))
+        if hi > self.t0:
+            parts.append(propagate_batch(states, self.mjdref, self.t0, hi, step=self.cfg.step_s,
+                                         force=self.force))
+        out = []
+        for k in range(els.shape[0]):
+            t = np.concatenate([p.t for p in parts])
+            y = np.concatenate([p.y[k] for p in parts])
+            out.append(Trajectory(self.mjdref, t, y[:, :3], y[:, 3:], source=f"candidate {k}"))
+        return out
+
+    # ------------------------------------------------------------------ timing
+    def correct(self, trajectory, t):
+        """Photon-level barycentric TDB with ``trajectory`` (the naive path's correction)."""
+        from xnav.timing.barycentric import spacecraft_to_tdb
+
+        return spacecraft_to_tdb(t, self.mjdref, trajectory, self.model, self.ephemeris)
+
+    def phase_of(self, t_tdb):
+        return self.model.phase(self.mjdref, t_tdb)[1]
+
+    def geometry(self) -> DelayGeometry:
+        from xnav.timing.barycentric import exact_correction
+
+        ref, model, eph, mjdref = self.reference, self.model, self.ephemeris, self.mjdref
+
+        def u(t):
+            ex = exact_correction(np.asarray(t), mjdref, ref, model, eph)
+            return ex.direction / C_M_S + ex.v_earth / C_M_S ** 2
+
+        def frequency(t):
+            ex = exact_correction(np.asarray(t), mjdref, ref, model, eph)
+            return model.frequency(mjdref, ex.t_tdb)
+
+        return DelayGeometry(mjdref, u, frequency)
+
+    def reference_phases(self, t) -> np.ndarray:
+        out = np.empty(t.size)
+        for s in range(0, t.size, BLOCK):
+            out[s:s + BLOCK] = self.phase_of(self.correct(self.reference, t[s:s + BLOCK]))
+        return out
+
+    def instruments(self) -> list[InstrumentInput]:
+        geo = self.geometry()
+        if not self.phases:
+            self.phases = [self.reference_phases(t) for t in self.times]
+        out = []
+        for name, t, ph in zip(self.names, self.times, self.phases):
+            def build(edges, t=t, ph=ph):
+                return SignificanceEngine.build(t, ph, geo, self.reference, self.cfg.statistic,
+                                                edge_candidates=edges, tol=self.cfg.tolerance)
+            out.append(InstrumentInput(name, build, int(t.size)))
+        return out
+
+    def run(self, progress=None):
+        if self.reference is None:
+            self.reference = self.family(self.prior[None, :])[0]
+        return navigate(self.instruments(), self.family, self.prior, self.cfg.grid,
+                        bootstrap=self.cfg.bootstrap, max_iterations=self.cfg.max_iterations,
+                        seed=self.cfg.seed, tol=self.cfg.tolerance, progress=progress)
+
+
+def _separation_deg(ra1, dec1, ra2, dec2) -> float:
+    c = (math.sin(dec1) * math.sin(dec2) + math.cos(dec1) * math.cos(dec2) * math.cos(ra1 - ra2))
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def check_pulsar(events, model, path) -> None:
+    """Refuse an event file whose target is not the par file's pulsar."""
+    ra, dec = events.meta.get("ra_obj"), events.meta.get("dec_obj")
+    if ra is not None and dec is not None:
+        sep = _separation_deg(math.radians(float(ra)), math.radians(float(dec)), model.ra, model.dec)
+        if sep > MAX_POINTING_OFFSET_DEG:
+            raise XnavError(
+                f"{path}: RA_OBJ/DEC_OBJ ({float(ra):.4f}, {float(dec):.4f}) deg is {sep:.2f} deg "
+                f"from the pulsar {model.name} of the par file ({math.degrees(model.ra):.4f}, "
+                f"{math.degrees(model.dec):.4f}): these events are not of that pulsar; use the "
+                "matching .par")
+        return
+    obj = str(events.meta.get("object") or "").strip().upper().replace("PSR", "").strip()
+    name = str(model.name).strip().upper().replace("PSR", "").strip()
+    if obj and obj[:1] in "JB" and name[:1] in "JB" and obj[1:5] != name[1:5]:
+        raise XnavError(f"{path}: OBJECT {obj!r} does not match the par file's pulsar "
+                        f"{model.name!r}: use the matching .par")
+
+
+def prepare(cfg: NavigationConfig) -> Prepared:
+    """Read and check every input before any work (raises XnavError)."""
+    from xnav.io.events import read_events
+    from xnav.io.par import read_par
+    from xnav.orbit.elements import state_to_elements
+    from xnav.orbit.propagator import ForceModel
+    from xnav.solar_system import Ephemeris
+    from xnav.time import parse_epoch, rebase
+
+    check_files(cfg)
+    model = read_par(cfg.par)
+    evs, names = [], []
+    for p in cfg.events:
+        ev = read_events(p, require_local=True)
+        if len(ev) < 100:
+            raise XnavError(f"{p}: only {len(ev)} events inside the GTIs; need at least 100")
+        check_pulsar(ev, model, p)
+        evs.append(ev)
+        name = str(ev.meta.get("instrument") or Path(p).stem).strip() or Path(p).stem
+        while name in names:
+            name += "'"
+        names.append(name)
+    mjdref = evs[0].mjdref
+    times = [np.sort(rebase(ev.t, ev.mjdref, mjdref)) for ev in evs]
+    t_start = min(float(t[0]) for t in times)
+    t_stop = max(float(t[-1]) for t in times)
+    if cfg.epoch:
+        day, sec = parse_epoch(cfg.epoch)
+        t0 = float(rebase(sec, day, mjdref))
+    else:
+        t0 = t_stop
+    try:
+        force = ForceModel(**cfg.force_model)
+    except TypeError as exc:
+        raise XnavError(f"{cfg.source} [force_model]: {exc}") from None
+    force.validate(f"{cfg.source} [force_model]")
+    if cfg.elements is not None:
+        prior = np.asarray(cfg.elements, dtype=np.float64)
+    else:
+        from xnav.io.orbits import read_orbit
+
+        orbit = read_orbit(cfg.orbit)
+        orbit.check_coverage(np.array([t0]), mjdref=mjdref, what="the prior epoch t0")
+        for p, t in zip(cfg.events, times):
+            orbit.check_coverage(t, mjdref=mjdref, what=f"events of {p}")
+        r, v = orbit.interpolate(np.array([t0]), mjdref=mjdref)
+        prior = state_to_elements(r[0], v[0]).as_array()
+    cfg.grid.validate(prior, f"{cfg.source} [grid]")
+    hashes = {str(p): sha256(p) for p in [*cfg.events, cfg.par] + ([cfg.orbit] if cfg.orbit else [])}
+    return Prepared(cfg, mjdref, t0, t_start, t_stop, model, Ephemeris(), force, prior, names,
+                    times, hashes)

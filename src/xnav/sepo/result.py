@@ -1,0 +1,108 @@
+"""The navigation result: one JSON-able dictionary, and the element -> state errors.
+
+Contents: the prior and the estimate (elements, display units), the deviation from the
+prior, 1 and 3 sigma errors per element (combined and per instrument, with the
+bootstrap's direct spread as a check), the Cartesian state at t0 and its errors through
+the elements -> state Jacobian (elements treated as independent, as the paper does),
+every scan (deviations, values, fit, bootstrap replicates), the engine's chunking and
+error bound, every setting and the sha256 of each input file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from xnav.sepo.scan import DISPLAY, ELEMENTS
+
+RESULT_VERSION = 1
+
+
+def display(el) -> dict:
+    return {n: float(el[k] * DISPLAY[n][1]) for k, n in enumerate(ELEMENTS)}
+
+
+def state_and_errors(elements, sigma):
+    """State (r m, v m/s) at t0 and its 1-sigma errors and covariance from element errors."""
+    try:
+        from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
+
+        el = Elements.from_array(elements)
+        r, v = elements_to_state(el)
+        J = jacobian_elements_to_state(el)
+    except ImportError:  # pragma: no cover - the orbit package is part of xnav
+        from xnav.sepo.kepler import elements_to_state, jacobian_elements_to_state
+
+        r, v = elements_to_state(elements)
+        J = jacobian_elements_to_state(elements)
+    s = np.nan_to_num(np.asarray(sigma, dtype=np.float64), nan=0.0)
+    cov = J @ np.diag(s ** 2) @ J.T
+    return np.asarray(r), np.asarray(v), np.sqrt(np.diag(cov)), cov
+
+
+def build_result(outcome, *, settings: dict, hashes: dict, mjdref: int, t0: float,
+                 truth=None, extra: dict | None = None) -> dict:
+    from xnav.time import format_epoch, to_mjd
+
+    r, v, err, cov = state_and_errors(outcome.estimate, outcome.sigma)
+    final = getattr(outcome, "final", None)
+    out = {
+        "xnav_result": "sepo", "version": RESULT_VERSION,
+        "converged": bool(outcome.converged), "message": outcome.message,
+        "epoch_t0": {"utc": format_epoch(mjdref, t0), "mjd_tt": float(to_mjd(mjdref, t0)),
+                     "mjdref": int(mjdref), "t_tt_s": float(t0)},
+        "units": {n: (DISPLAY[n][0] or "1") for n in ELEMENTS},
+        "prior": display(outcome.prior),
+        "estimate": display(outcome.estimate),
+        "deviation_from_prior": display(outcome.estimate - outcome.prior),
+        "sigma": display(outcome.sigma),
+        "sigma3": display(3 * np.asarray(outcome.sigma)),
+        "per_instrument": {},
+        "state_t0": {"r_m": r.tolist(), "v_m_s": v.tolist(),
+                     "sigma_r_m": err[:3].tolist(), "sigma_v_m_s": err[3:].tolist(),
+                     "sigma3_r_m": (3 * err[:3]).tolist(), "sigma3_v_m_s": (3 * err[3:]).tolist(),
+                     "covariance": cov.tolist(), "frame": "GCRS"},
+        "engine": outcome.engine_info,
+        "passes": [{"centre": display(p.centre),
+                    "moves_sigma": [None if not np.isfinite(m) else float(m) for m in p.moves],
+                    "scans": {name: [row.as_dict() for row in rows] for name, rows in p.scans.items()}}
+                   for p in outcome.passes],
+        "settings": settings, "input_sha256": hashes,
+    }
+    for name, (est, sig, bsig) in outcome.per_instrument.items():
+        rr, vv, ee, _ = state_and_errors(np.nan_to_num(est), sig)
+        out["per_instrument"][name] = {
+            "estimate": display(est), "deviation_from_prior": display(est - outcome.prior),
+            "sigma": display(sig), "sigma3": display(3 * sig), "bootstrap_sigma": display(bsig),
+            "sigma3_r_m": (3 * ee[:3]).tolist(), "sigma3_v_m_s": (3 * ee[3:]).tolist()}
+    if final is not None:
+        out["combined_bootstrap_sigma"] = display([r.bootstrap_sigma for r in final.scans["combined"]])
+    if truth is not None:
+        truth = np.asarray(truth, dtype=np.float64)
+        rt, vt, _, _ = state_and_errors(truth, np.zeros(6))
+        out["truth"] = display(truth)
+        out["error_vs_truth"] = display(outcome.estimate - truth)
+        out["error_over_sigma"] = {n: float((outcome.estimate[k] - truth[k]) / outcome.sigma[k])
+                                   if outcome.sigma[k] > 0 else None for k, n in enumerate(ELEMENTS)}
+        out["state_error_vs_truth"] = {"dr_m": (r - rt).tolist(), "dv_m_s": (v - vt).tolist()}
+    if extra:
+        out.update(extra)
+    return out
+
+
+def _clean(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.generic):
+        return _clean(x.item())
+    return x
+
+
+def dumps(result: dict) -> str:
+    return json.dumps(_clean(result), indent=1)

@@ -1,0 +1,416 @@
+"""The paper's SEPO grid search: one element at a time, Gaussian fit, bootstrap errors.
+
+For each of the six elements (a, e, i, raan, argp, M) in turn, the other five held at
+the current centre, the candidate orbits along the grid are evaluated by the
+significance engines (one per instrument; the combined statistic is their sum, the
+paper's "all detectors"). A Gaussian with a constant offset,
+
+    S(x) = c0 + A exp(-(x - mu)^2 / (2 s^2)),  W = 2 sqrt(2 ln 2) s (FWHM),
+
+is fitted (``scipy.optimize.curve_fit``) to significance against deviation; ``mu`` is
+the optimum.
+
+Errors (the paper's recipe, eq. 3-4, made precise here):
+
+* bootstrap: B replicates of each instrument's photons, drawn with replacement as
+  Poisson(1) multiplicities per photon (the Poisson bootstrap, which for N ~ 1e8 is
+  indistinguishable from the multinomial one and needs no sort), and the same scan
+  re-evaluated on each replicate: ``S_b(x_k)``;
+* noise of the scan shape: ``s_S = sqrt(mean_k var_b(S_b(x_k) - mean_k' S_b(x_k')))``
+  (each replicate's common level removed: a change of the total count moves every grid
+  point together and cannot move the optimum);
+* ``SNR = A / s_S``, filtered as the paper: ``SNR_f = 1000 SNR / (1000 + SNR)``;
+* ``sigma = (W / 2) / SNR_f``, reported also at 3 sigma.
+
+The spread of the replicates' own fitted optima (``bootstrap_sigma``) is reported next to
+it as an independent check of the recipe.
+
+Iteration: the centre moves to the six optima and the scans are repeated until every
+optimum moves by less than a tenth of its error (``max_iterations`` caps it; the
+result says whether it converged).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.optimize import OptimizeWarning, curve_fit
+
+from xnav.errors import XnavError
+from xnav.sepo.engine import SignificanceEngine
+
+ELEMENTS = ("a", "e", "i", "raan", "argp", "M")
+#: display unit and SI -> display factor of each element
+DISPLAY = {"a": ("m", 1.0), "e": ("", 1.0), "i": ("deg", 180 / math.pi),
+           "raan": ("deg", 180 / math.pi), "argp": ("deg", 180 / math.pi),
+           "M": ("deg", 180 / math.pi)}
+FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
+SNR_CAP = 1000.0
+
+
+@dataclass
+class Grid:
+    """Deviation grid per element (SI: m, -, rad): ``lo``, ``hi``, ``step`` arrays of 6."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    step: np.ndarray
+
+    def __post_init__(self):
+        self.lo = np.asarray(self.lo, dtype=np.float64)
+        self.hi = np.asarray(self.hi, dtype=np.float64)
+        self.step = np.asarray(self.step, dtype=np.float64)
+
+    @classmethod
+    def paper(cls) -> "Grid":
+        """The paper's Table 3."""
+        d = math.radians
+        return cls(lo=[-200.0, -0.0018, d(-0.5), d(-1.0), d(-1.0), d(-1.0)],
+                   hi=[200.0, 0.0182, d(0.5), d(1.0), d(1.0), d(1.0)],
+                   step=[20.0, 0.001, d(0.05), d(0.1), d(0.1), d(0.1)])
+
+    def deviations(self, k: int) -> np.ndarray:
+        n = int(round((self.hi[k] - self.lo[k]) / self.step[k]))
+        return self.lo[k] + self.step[k] * np.arange(n + 1)
+
+    def validate(self, prior: np.ndarray, where: str = "grid") -> None:
+        for k, name in enumerate(ELEMENTS):
+            unit, fac = DISPLAY[name]
+            if not (np.isfinite(self.step[k]) and self.step[k] > 0):
+                raise XnavError(f"{where}: {name} step must be > 0 (got {self.step[k] * fac:g} {unit})")
+            if not self.lo[k] <= 0.0 <= self.hi[k]:
+                raise XnavError(
+                    f"{where}: the {name} range [{self.lo[k] * fac:g}, {self.hi[k] * fac:g}] {unit} "
+                    "does not contain the prior (deviation 0): make min <= 0 <= max")
+            n = (self.hi[k] - self.lo[k]) / self.step[k]
+            if n < 4 or n > 2000:
+                raise XnavError(f"{where}: {name} has {n + 1:.0f} grid points; a Gaussian fit "
+                                "needs at least 5 (and at most 2001)")
+        e = prior[1] + self.deviations(1)
+        if np.count_nonzero((e >= 0) & (e < 1)) < 5:
+            raise XnavError(f"{where}: fewer than 5 eccentricities of the e grid lie in [0, 1) "
+                            f"around the prior e = {prior[1]:g}")
+
+    def as_dict(self) -> dict:
+        out = {}
+        for k, name in enumerate(ELEMENTS):
+            unit, fac = DISPLAY[name]
+            out[name] = {"min": self.lo[k] * fac, "max": self.hi[k] * fac,
+                         "step": self.step[k] * fac, "unit": unit or "1"}
+        return out
+
+
+@dataclass
+class GaussianFit:
+    ok: bool
+    offset: float = math.nan
+    amplitude: float = math.nan
+    centre: float = math.nan
+    sigma: float = math.nan
+    message: str = ""
+
+    @property
+    def fwhm(self) -> float:
+        return FWHM_PER_SIGMA * self.sigma
+
+    def __call__(self, x):
+        return self.offset + self.amplitude * np.exp(-0.5 * ((np.asarray(x) - self.centre) / self.sigma) ** 2)
+
+    def as_dict(self) -> dict:
+        return {"ok": self.ok, "offset": self.offset, "amplitude": self.amplitude,
+                "centre": self.centre, "sigma": self.sigma, "fwhm": self.fwhm,
+                "message": self.message}
+
+
+def _gauss(x, c0, amp, mu, s):
+    return c0 + amp * np.exp(-0.5 * ((x - mu) / s) ** 2)
+
+
+def fit_gaussian(x: np.ndarray, y: np.ndarray) -> GaussianFit:
+    """Least-squares Gaussian + constant; ``ok`` False (with a message) if it fails or
+    if the optimum falls outside the scanned range."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    good = np.isfinite(y)
+    x, y = x[good], y[good]
+    if x.size < 5:
+        return GaussianFit(False, message="fewer than 5 finite points")
+    span = float(x.max() - x.min())
+    scale = float(np.max(np.abs(y))) or 1.0
+    ys = y / scale
+    k = int(np.argmax(ys))
+    p0 = [float(ys.min()), float(ys.max() - ys.min()) or 1e-12, float(x[k]), span / 4]
+    lo = [-np.inf, 0.0, float(x.min()) - span, span / 1000]
+    hi = [np.inf, np.inf, float(x.max()) + span, 10 * span]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizeWarning)
+            p, _ = curve_fit(_gauss, x, ys, p0=p0, bounds=(lo, hi), maxfev=20000)
+    except (RuntimeError, ValueError) as exc:
+        return GaussianFit(False, message=f"Gaussian fit failed: {exc}")
+    fit = GaussianFit(True, p[0] * scale, p[1] * scale, float(p[2]), float(p[3]))
+    if not (x.min() <= fit.centre <= x.max()):
+        fit.ok = False
+        fit.message = "optimum outside the scanned range: widen the grid or re-centre"
+    return fit
+
+
+def snr_filtered(snr: float) -> float:
+    """The paper's eq. (4): SNR limited to a maximum of 1000."""
+    return SNR_CAP * snr / (SNR_CAP + snr)
+
+
+@dataclass
+class ElementResult:
+    """One element's scan for one instrument (or the combination)."""
+
+    element: str
+    centre: float
+    deviations: np.ndarray
+    values: np.ndarray
+    fit: GaussianFit
+    boot_values: np.ndarray | None = None  # (B, n)
+    snr: float = math.nan
+    snr_filtered: float = math.nan
+    noise: float = math.nan
+    sigma: float = math.nan
+    bootstrap_sigma: float = math.nan
+
+    @property
+    def optimum(self) -> float:
+        return self.fit.centre
+
+    def as_dict(self) -> dict:
+        unit, fac = DISPLAY[self.element]
+        return {
+            "element": self.element, "unit": unit or "1",
+            "centre": self.centre * fac, "deviations": (self.deviations * fac).tolist(),
+            "values": self.values.tolist(), "fit": _fit_display(self.fit, fac),
+            "optimum_deviation": self.fit.centre * fac, "snr": self.snr,
+            "snr_filtered": self.snr_filtered, "scan_noise": self.noise,
+            "sigma": self.sigma * fac, "sigma3": 3 * self.sigma * fac,
+            "bootstrap_sigma": self.bootstrap_sigma * fac,
+            "bootstrap_values": None if self.boot_values is None else self.boot_values.tolist(),
+        }
+
+
+def _fit_display(fit: GaussianFit, fac: float) -> dict:
+    d = fit.as_dict()
+    for key in ("centre", "sigma", "fwhm"):
+        d[key] = d[key] * fac
+    return d
+
+
+def errors_from_scan(element: str, centre: float, x: np.ndarray, y: np.ndarray,
+                     boot: np.ndarray | None) -> ElementResult:
+    """Gaussian fit and the paper's error recipe (see module docstring)."""
+    fit = fit_gaussian(x, y)
+    res = ElementResult(element, centre, np.asarray(x), np.asarray(y), fit, boot)
+    if boot is None or boot.shape[0] < 2 or not fit.ok:
+        return res
+    d = boot - boot.mean(axis=1, keepdims=True)
+    res.noise = float(np.sqrt(np.mean(np.var(d, axis=0, ddof=1))))
+    if res.noise > 0:
+        res.snr = fit.amplitude / res.noise
+        res.snr_filtered = snr_filtered(res.snr)
+        res.sigma = 0.5 * fit.fwhm / res.snr_filtered
+    opt = []
+    for b in range(boot.shape[0]):
+        fb = fit_gaussian(x, boot[b])
+        if fb.ok:
+            opt.append(fb.centre)
+    if len(opt) >= 2:
+        res.bootstrap_sigma = float(np.std(opt, ddof=1))
+    return res
+
+
+@dataclass
+class InstrumentInput:
+    """One instrument's once-phased photons and how to (re)build its engine."""
+
+    name: str
+    build: Callable[[Sequence], SignificanceEngine]  # edge candidates -> engine
+    n_photons: int
+
+
+@dataclass
+class PassResult:
+    centre: np.ndarray
+    scans: dict  # instrument name or "combined" -> list of 6 ElementResult
+    moves: np.ndarray  # optimum deviation / sigma (combined)
+
+
+@dataclass
+class NavigationOutcome:
+    prior: np.ndarray
+    estimate: np.ndarray
+    sigma: np.ndarray
+    per_instrument: dict  # name -> (estimate (6,), sigma (6,), bootstrap_sigma (6,))
+    passes: list
+    converged: bool
+    message: str
+    engine_info: dict = field(default_factory=dict)
+
+
+def candidates_for(centre: np.ndarray, grid: Grid, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Deviations and candidate element vectors along element ``k`` (e kept in [0, 1))."""
+    dev = grid.deviations(k)
+    els = np.repeat(centre[None, :], dev.size, axis=0)
+    els[:, k] += dev
+    if k == 1:
+        keep = (els[:, 1] >= 0.0) & (els[:, 1] < 1.0)
+        dev, els = dev[keep], els[keep]
+    return dev, els
+
+
+def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np.ndarray,
+             grid: Grid, *, bootstrap: int = 10, max_iterations: int = 8, seed: int = 1,
+             tol: float = 1e-6, progress: Callable | None = None) -> NavigationOutcome:
+    """Run the SEPO scans from ``prior`` (6 elements, SI) until converged.
+
+    ``family(elements (K, 6)) -> list[Trajectory]``: candidate orbits over the data span.
+    ``progress(n)``: called with the number of candidate evaluations done.
+
+    Each pass scans the six elements in turn and moves the centre to each optimum as
+    soon as it is found (Gauss-Seidel: with the elements correlated -- argp and M are
+    nearly degenerate for e ~ 0.002 -- moving all six at once from one set of scans
+    overshoots and diverges). When a pass moves every element by less than a tenth of
+    its error (errors from the latest bootstrap pass; the first pass always triggers
+    one), a bootstrap pass rescans all six at the centre with ``bootstrap`` replicates:
+    its optima and errors are the result, and it is converged when each of its optima
+    lies within a tenth of its error of the centre.
+    """
+    prior = np.asarray(prior, dtype=np.float64)
+    grid.validate(prior)
+    rng = np.random.default_rng(seed)
+    centre = prior.copy()
+    engines: dict = {}
+    info: dict = {}
+    passes: list = []
+    sigma = None
+    converged = False
+    final = None
+    names = [inst.name for inst in instruments]
+
+    def engines_for(trajs):
+        edges = [trajs[0], trajs[-1]]
+        for inst in instruments:
+            eng = engines.get(inst.name)
+            if eng is None:
+                engines[inst.name] = eng = inst.build(edges)
+                v0 = float(eng.evaluate([eng.reference])[0])
+                info[inst.name] = {"half_length_s": eng.half_length,
+                                   "n_chunks": int(eng.off.size - 1),
+                                   "n_photons": inst.n_photons, "bound_relative": 0.0,
+                                   "rebuilds": 0, "_v0": v0}
+            bound = eng.error_bound(edges, 0.5 * info[inst.name]["_v0"])
+            if bound > tol:  # the a-priori chunk bound must hold for these candidates
+                engines[inst.name] = eng = inst.build(edges)
+                info[inst.name]["rebuilds"] += 1
+                info[inst.name]["half_length_s"] = eng.half_length
+                info[inst.name]["n_chunks"] = int(eng.off.size - 1)
+                bound = eng.error_bound(edges, 0.5 * info[inst.name]["_v0"])
+            info[inst.name]["bound_relative"] = max(info[inst.name]["bound_relative"], float(bound))
+        return engines
+
+    def scan_all(centre, n_boot):
+        devs, trajs = [], []
+        for k in range(6):
+            dev, els = candidates_for(centre, grid, k)
+            devs.append(dev)
+            trajs.append(family(els))
+        for k in range(6):
+            engines_for(trajs[k])
+        values = {n: [engines[n].evaluate(trajs[k]) for k in range(6)] for n in names}
+        if progress:
+            progress(sum(len(t) for t in trajs))
+        boots = {n: [np.empty((n_boot, len(trajs[k]))) for k in range(6)] for n in names}
+        for b in range(n_boot):
+            for inst in instruments:
+                w = rng.poisson(1.0, inst.n_photons).astype(np.uint8)
+                eng_b = engines[inst.name].with_weights(w)
+                for k in range(6):
+                    boots[inst.name][k][b] = eng_b.evaluate(trajs[k])
+            if progress:
+                progress(sum(len(t) for t in trajs))
+        scans = {}
+        for name in names + ["combined"]:
+            rows = []
+            for k, el in enumerate(ELEMENTS):
+                src = names if name == "combined" else [name]
+                y = sum(values[n][k] for n in src)
+                bt = sum(boots[n][k] for n in src) if n_boot else None
+                rows.append(errors_from_scan(el, centre[k], devs[k], y, bt))
+            scans[name] = rows
+        return scans
+
+    for it in range(max_iterations):
+        start = centre.copy()
+        rows = []
+        for k, el in enumerate(ELEMENTS):
+            dev, els = candidates_for(centre, grid, k)
+            trajs = family(els)
+            engines_for(trajs)
+            y = sum(engines[n].evaluate(trajs) for n in names)
+            if progress:
+                progress(len(trajs))
+            r = errors_from_scan(el, centre[k], dev, y, None)
+            rows.append(r)
+            if not r.fit.ok:
+                passes.append(PassResult(start, {"combined": rows}, np.full(6, np.nan)))
+                return _outcome(prior, centre, passes, final, False,
+                                f"pass {it + 1}: the Gaussian fit of {el} failed ({r.fit.message})", info)
+            centre[k] += r.optimum
+            centre[1] = max(centre[1], 0.0)
+        move = centre - start
+        moves = np.abs(move) / sigma if sigma is not None else np.full(6, np.inf)
+        passes.append(PassResult(start, {"combined": rows}, moves))
+        if sigma is None or np.all(moves < 0.1):
+            scans = scan_all(centre, bootstrap)
+            comb = scans["combined"]
+            final = PassResult(centre.copy(), scans, np.full(6, np.nan))
+            bad = [r.element for r in comb if not r.fit.ok]
+            if bad:
+                return _outcome(prior, centre, passes, final, False,
+                                f"bootstrap pass: the Gaussian fit of {', '.join(bad)} failed", info)
+            sigma = np.array([r.sigma for r in comb])
+            opt = np.array([r.optimum for r in comb])
+            final.moves = np.abs(opt) / sigma
+            if bootstrap >= 2 and np.all(final.moves < 0.1):
+                converged = True
+                break
+    if converged:
+        msg = (f"converged after {len(passes)} pass(es): every optimum within 0.1 sigma "
+               "of the centre")
+    elif final is None:
+        msg = f"NOT converged after {len(passes)} passes and no bootstrap pass was reached"
+    else:
+        msg = (f"NOT converged after {len(passes)} passes (last bootstrap pass: optima at "
+               f"{np.round(final.moves, 2).tolist()} sigma from the centre)")
+    if final is None:
+        final = PassResult(centre.copy(), scan_all(centre, bootstrap), np.full(6, np.nan))
+    return _outcome(prior, centre, passes, final, converged, msg, info)
+
+
+def _outcome(prior, centre, passes, final, converged, msg, info) -> NavigationOutcome:
+    for d in info.values():
+        d.pop("_v0", None)
+    if final is None:
+        return NavigationOutcome(prior, centre.copy(), np.full(6, np.nan), {}, passes, False,
+                                 msg, info)
+    comb = final.scans["combined"]
+    est = final.centre + np.array([r.optimum if r.fit.ok else 0.0 for r in comb])
+    sig = np.array([r.sigma for r in comb])
+    per = {}
+    for name, rows in final.scans.items():
+        if name == "combined":
+            continue
+        per[name] = (final.centre + np.array([r.optimum if r.fit.ok else np.nan for r in rows]),
+                     np.array([r.sigma for r in rows]), np.array([r.bootstrap_sigma for r in rows]))
+    out = NavigationOutcome(prior, est, sig, per, passes + [final], converged, msg, info)
+    out.final = final
+    return out
