@@ -177,3 +177,26 @@ def test_help_lists_the_options(capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "--instrument" in out and "--scenario" in out and "--template" in out
+
+
+def test_an_orbit_file_gives_the_same_events_as_the_propagated_truth(simulated, tmp_path):
+    # the orbit FITS holds the truth's samples exactly (float64), so simulating on it
+    # instead of propagating gives bit-identical events
+    scn = tmp_path / "s.toml"
+    scn.write_text(f"""
+[simulation]
+start = "2017-09-05T06:30:00"
+end = "2017-09-05T08:00:00"
+seed = 7
+instruments = ["LE"]
+[orbit]
+file = "{simulated / 'orbit.fits'}"
+""")
+    assert main(["--scenario", str(scn), "-o", str(tmp_path / "o"), "-q", "--no-progress"]) == 0
+    a = fits.getdata(simulated / "le_evt.fits", "EVENTS")
+    b = fits.getdata(tmp_path / "o" / "le_evt.fits", "EVENTS")
+    np.testing.assert_array_equal(a["TIME"], b["TIME"])
+    # and a span the orbit file does not cover is refused before any events are made
+    assert main(["--scenario", str(scn), "--start", "2017-09-04T00:00:00",
+                 "-o", str(tmp_path / "p"), "-q"]) == 2
+    assert not (tmp_path / "p").exists()

@@ -24,6 +24,7 @@ import hashlib
 import json
 import math
 import sys
+import tempfile
 import time as _time
 import tomllib
 from dataclasses import dataclass, field
@@ -369,21 +370,28 @@ def run_scenario(scn: Scenario, outdir, *, progress: bool | None = None,
     from xnav.solar_system import Ephemeris
 
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
     if progress is None:
         progress = sys.stderr.isatty()
     say = log or (lambda msg: None)
     clock0 = _time.perf_counter()
+    # everything that can refuse the run comes before the first output file
     mjdref, t0, t1, te = scn.times()
     template = scn.get_template()
     par_text = scn.par_text()
+    if scn.par_file:
+        model = read_par(scn.par_file)
+    else:
+        with tempfile.TemporaryDirectory() as tmpdir:
+            tmp_par = Path(tmpdir) / "pulsar.par"
+            tmp_par.write_text(par_text)
+            model = read_par(tmp_par)
+    say(f"true orbit: {'file ' + scn.orbit_file if scn.orbit_file else 'propagating'} ...")
+    traj = true_orbit(scn, mjdref, t0, t1, te)
+
+    outdir.mkdir(parents=True, exist_ok=True)
     par_path = outdir / "pulsar.par"
     with atomic_output(par_path, overwrite=overwrite) as tmp:
         Path(tmp).write_text(par_text)
-    model = read_par(par_path)
-
-    say(f"true orbit: {'file ' + scn.orbit_file if scn.orbit_file else 'propagating'} ...")
-    traj = true_orbit(scn, mjdref, t0, t1, te)
     orbit_path = outdir / "orbit.fits"
     write_orbit_fits(orbit_path, traj)
 
