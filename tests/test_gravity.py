@@ -242,6 +242,11 @@ def test_bad_files_are_refused(tmp_path, field):
     bad.write_text(text.replace("gfc   51    0", "gfc   51    0  x.y", 1), encoding="latin-1")
     with pytest.raises(XnavError, match=r"line \d+"):
         GravityField.load(bad)
+    lines = text.splitlines(keepends=True)
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("gfct   2    0"))
+    bad.write_text("".join(lines[: k + 1] + [lines[k]] + lines[k + 1:]), encoding="latin-1")
+    with pytest.raises(XnavError, match="piecewise"):
+        GravityField.load(bad, epoch_mjd=58000.0)
     with pytest.raises(XnavError, match="max_degree is 70"):
         GravityField.load(nmax=71)
     with pytest.raises(XnavError, match="degree 80"):

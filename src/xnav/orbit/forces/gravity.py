@@ -670,6 +670,11 @@ def read_icgem(path, nmax: int | None = None, epoch_mjd: float | None = None) ->
             if key == "gfct":
                 if len(parts) < 8:
                     raise XnavError(f"{path}: line {lineno}: gfct line lacks its t0 field")
+                if (n, m) in last_t0:
+                    raise XnavError(f"{path}: line {lineno}: a second gfct line for degree {n} "
+                                    f"order {m}: piecewise (ICGEM 2.0, per-interval) time-"
+                                    "variable fields are not supported; use a static field "
+                                    "or one evaluated at your epoch")
                 last_t0[(n, m)] = _date_to_mjd(parts[7], path, lineno)
             continue
         ntv += 1
