@@ -58,7 +58,7 @@ from xnav.constants import (AU_M, F_EARTH_WGS84, R_EARTH_EQ_M, R_SUN_M,
 from xnav.errors import XnavError
 from xnav.orbit.forces.drag import (HARRIS_PRIESTER_TABLE, accel_drag,
                                     harris_priester_and_slope)
-from xnav.orbit.forces.gravity import accel_and_gradient_itrs, accel_itrs
+from xnav.orbit.forces.gravity import accel_and_gradient_itrs_prepared, accel_itrs_prepared
 from xnav.orbit.forces.srp import accel_srp
 from xnav.orbit.forces.third_body import accel_point_mass, gradient_point_mass
 from xnav.orbit.integrators import A as RK_A
@@ -184,7 +184,7 @@ _F_NMAX, _F_MMAX, _F_SUN, _F_MOON, _F_DRAG, _F_SRP, _F_STM = range(7)
 
 
 @numba.njit(cache=True)
-def _accel(r, v, R, sun, moon, omega, fac, C, S, hp_table, P, FL, want_grad):
+def _accel(r, v, R, sun, moon, omega, fac, K, KG, hp_table, P, FL, want_grad):
     """Total acceleration in GCRS, plus (if want_grad) G = da/dr, D = da/dv and the
     parameter partials da/dCd, da/dCr."""
     ri = np.empty(3)
@@ -195,8 +195,8 @@ def _accel(r, v, R, sun, moon, omega, fac, C, S, hp_table, P, FL, want_grad):
     dcd = np.zeros(3)
     dcr = np.zeros(3)
     if want_grad:
-        ai, Gi = accel_and_gradient_itrs(ri, P[_P_GM], P[_P_RADIUS], C, S, FL[_F_NMAX],
-                                         FL[_F_MMAX])
+        ai, Gi = accel_and_gradient_itrs_prepared(ri, P[_P_GM], P[_P_RADIUS], K, KG,
+                                                  FL[_F_NMAX], FL[_F_MMAX])
         # G_gcrs = R^T Gi R
         tmp = np.zeros((3, 3))
         for i in range(3):
@@ -212,7 +212,7 @@ def _accel(r, v, R, sun, moon, omega, fac, C, S, hp_table, P, FL, want_grad):
                     acc += R[k, i] * tmp[k, j]
                 G[i, j] = acc
     else:
-        ai = accel_itrs(ri, P[_P_GM], P[_P_RADIUS], C, S, FL[_F_NMAX], FL[_F_MMAX])
+        ai = accel_itrs_prepared(ri, P[_P_GM], P[_P_RADIUS], K, FL[_F_NMAX], FL[_F_MMAX])
     a = np.empty(3)
     for k in range(3):
         a[k] = R[0, k] * ai[0] + R[1, k] * ai[1] + R[2, k] * ai[2]
@@ -276,10 +276,10 @@ def _accel(r, v, R, sun, moon, omega, fac, C, S, hp_table, P, FL, want_grad):
 
 @numba.njit(cache=True)
 def _rhs(t, y, istep, istage, args):
-    C, S, TR, TS, TM, TW, TF, IDX, P, FL, HP, PSCALE = args
+    K, KG, TR, TS, TM, TW, TF, IDX, P, FL, HP, PSCALE = args
     j = IDX[istep, istage]
     stm = FL[_F_STM] != 0
-    a, G, D, dcd, dcr = _accel(y[0:3], y[3:6], TR[j], TS[j], TM[j], TW[j], TF[j], C, S, HP,
+    a, G, D, dcd, dcr = _accel(y[0:3], y[3:6], TR[j], TS[j], TM[j], TW[j], TF[j], K, KG, HP,
                                P, FL, stm)
     out = np.empty(y.size)
     out[0:3] = y[3:6]
@@ -413,6 +413,12 @@ class _Context:
         tg = np.arange(t_lo - 7200.0, t_hi + 7200.0 + 1800.0, 1800.0)
         self._dtdb = CubicSpline(tg, tdb_minus_tt(self.mjdref, tg))
 
+    def coefficients(self, stm: bool):
+        """Prepared coefficients of the gravity kernels (and of the gradient for the STM)."""
+        K = self.field.prepared
+        KG = self.field.prepared_gradient if stm else np.zeros((1, 5, 1), dtype=np.complex128)
+        return K, KG
+
     def params(self, force: ForceModel):
         am = (force.area_m2 / force.mass_kg) if (force.area_m2 and force.mass_kg) else 0.0
         gm_sun = self.eph.gm("sun") if self.eph is not None else 0.0
@@ -502,7 +508,7 @@ def _steps(t0, t_end, step):
 
 
 def _density_factor(ctx: _Context, force: ForceModel, y0s, t0, h, nsteps, idx, times, tables,
-                    P, C, S):
+                    P, K, KG):
     """rho_MSIS / rho_HP at the table times, along a cheap predictor path.
 
     Two predictor passes (gravity to degree <= _PREDICTOR_DEGREE): the first with plain
@@ -515,7 +521,7 @@ def _density_factor(ctx: _Context, force: ForceModel, y0s, t0, h, nsteps, idx, t
     R, sun, moon, omega = tables
     fac = np.ones(times.size)
     for _ in range(_PREDICTOR_PASSES):
-        args = (C, S, R, sun, moon, omega, fac, idx, P, FLp, HARRIS_PRIESTER_TABLE,
+        args = (K, KG, R, sun, moon, omega, fac, idx, P, FLp, HARRIS_PRIESTER_TABLE,
                 np.ones(2))
         tn, yp, _ = _run_fixed(np.ascontiguousarray(y0s), t0, h, nsteps, args)
         fac = _factor_on_path(ctx, force, tn, yp[:, :3], times)
@@ -568,7 +574,7 @@ def propagate(r0, v0, mjdref: int, t0: float, t_end: float, *, step: float = 60.
     lo, hi = min(t0, t_end), max(t0, t_end)
     ctx = _Context(force, mjdref, lo, hi)
     P = ctx.params(force)
-    C, S = ctx.field.C, ctx.field.S
+    K, KG = ctx.coefficients(stm)
     nparam = 2 if stm else 0
     # d a / d Cd = (a_drag / (Cd A/m)) * (A/m), the same for Cr
     pscale = np.array([force.area_m2 / force.mass_kg if force.area_m2 else 0.0] * 2)
@@ -581,8 +587,8 @@ def propagate(r0, v0, mjdref: int, t0: float, t_end: float, *, step: float = 60.
         msis = force.drag and force.drag_model == "nrlmsise00"
         if msis:
             fac, _ = _density_factor(ctx, force, y0, float(t0), h, nsteps, idx, times, tables,
-                                     P, C, S)
-        args = (C, S, *tables, fac, idx, P, ctx.flags(force, stm), HARRIS_PRIESTER_TABLE,
+                                     P, K, KG)
+        args = (K, KG, *tables, fac, idx, P, ctx.flags(force, stm), HARRIS_PRIESTER_TABLE,
                 pscale)
         tn, y, dy = _run_fixed(_pack_y0(y0, stm, nparam), float(t0), h, nsteps, args)
         nfev = nsteps * NSTAGES + 1
@@ -590,7 +596,7 @@ def propagate(r0, v0, mjdref: int, t0: float, t_end: float, *, step: float = 60.
             changes = []
             for _ in range(max(0, msis_iterations - 1)):
                 fac = _factor_on_path(ctx, force, tn, y[:, :3], times)
-                args = (C, S, *tables, fac, idx, P, ctx.flags(force, stm),
+                args = (K, KG, *tables, fac, idx, P, ctx.flags(force, stm),
                         HARRIS_PRIESTER_TABLE, pscale)
                 _, y2, dy = _run_fixed(_pack_y0(y0, stm, nparam), float(t0), h, nsteps, args)
                 changes.append(float(np.max(np.linalg.norm(y2[:, :3] - y[:, :3], axis=1))))
@@ -607,7 +613,7 @@ def propagate(r0, v0, mjdref: int, t0: float, t_end: float, *, step: float = 60.
 
 def _propagate_adaptive(ctx, force, y0, t0, t_end, step, P, stm, nparam, pscale, rtol, atol,
                         max_steps):
-    C, S = ctx.field.C, ctx.field.S
+    K, KG = ctx.coefficients(stm)
     FL = ctx.flags(force, stm)
     msis = force.drag and force.drag_model == "nrlmsise00"
     fac_fn = None
@@ -616,7 +622,7 @@ def _propagate_adaptive(ctx, force, y0, t0, t_end, step, P, stm, nparam, pscale,
         nsteps, h = _steps(t0, t_end, 60.0)
         times, idx = _grid(t0, h, nsteps)
         tables = ctx.tables(times)
-        _, yp = _density_factor(ctx, force, y0, t0, h, nsteps, idx, times, tables, P, C, S)
+        _, yp = _density_factor(ctx, force, y0, t0, h, nsteps, idx, times, tables, P, K, KG)
         tn = t0 + h * np.arange(nsteps + 1)
         fac_nodes = _factor_on_path(ctx, force, tn, yp[:, :3], tn)
         from scipy.interpolate import CubicSpline
@@ -628,7 +634,7 @@ def _propagate_adaptive(ctx, force, y0, t0, t_end, step, P, stm, nparam, pscale,
     def make_args(times):
         tab = ctx.tables(times)
         fac = fac_fn(times) if fac_fn is not None else np.ones(times.size)
-        return (C, S, *tab, np.ascontiguousarray(fac), idx1, P, FL, HARRIS_PRIESTER_TABLE,
+        return (K, KG, *tab, np.ascontiguousarray(fac), idx1, P, FL, HARRIS_PRIESTER_TABLE,
                 pscale)
 
     # integrate_adaptive's norm must only see the state, not the STM entries
@@ -679,14 +685,14 @@ def propagate_batch(states, mjdref: int, t0: float, t_end: float, *, step: float
     nsteps, h = _steps(float(t0), float(t_end), float(step))
     ctx = _Context(force, mjdref, min(t0, t_end), max(t0, t_end))
     P = ctx.params(force)
-    C, S = ctx.field.C, ctx.field.S
+    K, KG = ctx.coefficients(False)
     times, idx = _grid(float(t0), h, nsteps)
     tables = ctx.tables(times)
     fac = np.ones(times.size)
     if force.drag and force.drag_model == "nrlmsise00":
         fac, _ = _density_factor(ctx, force, states[0], float(t0), h, nsteps, idx, times,
-                                 tables, P, C, S)
-    args = (C, S, *tables, fac, idx, P, ctx.flags(force, False), HARRIS_PRIESTER_TABLE,
+                                 tables, P, K, KG)
+    args = (K, KG, *tables, fac, idx, P, ctx.flags(force, False), HARRIS_PRIESTER_TABLE,
             np.zeros(2))
     ys, dys = _run_batch(np.ascontiguousarray(states), float(t0), h, nsteps, args)
     tn = float(t0) + h * np.arange(nsteps + 1)
