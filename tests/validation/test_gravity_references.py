@@ -264,3 +264,34 @@ def test_eigen6s_against_egm96_at_degree_70(gravitas):
     # overall: the two 70x70 fields differ by ~1e-7 of g at LEO
     rel = np.linalg.norm(diff, axis=1) / np.linalg.norm(theirs70, axis=1)
     assert rel.max() < 1e-6, rel.max()
+
+
+def test_degree_240_matches_orekit(orekit):
+    """The full EIGEN-6S (degree 240) against Orekit's 240x240 model: the recursion stays
+    accurate at high degree, down to 200 km and near the poles."""
+    from org.hipparchus.geometry.euclidean.threed import Vector3D
+    from org.orekit.forces.gravity import HolmesFeatherstoneAttractionModel
+    from org.orekit.forces.gravity.potential import GravityFieldFactory
+    from org.orekit.frames import FramesFactory
+    from org.orekit.time import AbsoluteDate, TimeScalesFactory
+    from org.orekit.utils import IERSConventions
+
+    prov = GravityFieldFactory.getNormalizedProvider(240, 240)
+    model = HolmesFeatherstoneAttractionModel(
+        FramesFactory.getITRF(IERSConventions.IERS_2010, True), prov)
+    date = AbsoluteDate(*DATE, 0, 0, 0.0, TimeScalesFactory.getTT())
+    # same coefficients: Orekit's noon convention for t0 (see above)
+    field = read_icgem(orekit / "Potential" / "eigen-6s.gfc", epoch_mjd=DATE_MJD - 0.5)
+    assert field.nmax == 240
+    rng = np.random.default_rng(17)
+    pts = np.vstack([random_points(rng, 25, 6.578e6, 7.2e6),
+                     [[1.0, 2.0, 6.6e6], [-30.0, 4.0, -6.7e6], [2e3, -1e3, 6.9e6]]])
+    C0 = field.C.copy()
+    C0[0, 0] = 0.0
+    mine = accel_itrs_many(pts, field.gm, field.radius, C0, field.S, 240, 240)
+    theirs = np.array([list(model.gradient(date, Vector3D(*map(float, p)), prov.getMu()))
+                       for p in pts])
+    # non-central part, relative to itself: 240 degrees of rounding in two recursions
+    # (measured 2e-15); 1e-12 as at degree 70
+    rel = np.linalg.norm(mine - theirs, axis=1) / np.linalg.norm(theirs, axis=1)
+    assert rel.max() < 1e-12, rel.max()
