@@ -12,10 +12,12 @@ from xnav.errors import XnavError
 from xnav.orbit.elements import (
     PAPER_ELEMENTS_2017_09_05,
     Elements,
+    EquinoctialElements,
     elements_to_equinoctial_many,
     elements_to_state,
     elements_to_state_many,
     equinoctial_to_elements_many,
+    equinoctial_to_state,
     equinoctial_to_state_many,
     jacobian_elements_to_state,
     jacobian_elements_to_state_many,
@@ -23,6 +25,7 @@ from xnav.orbit.elements import (
     solve_kepler,
     state_to_elements,
     state_to_elements_many,
+    state_to_equinoctial,
     state_to_equinoctial_many,
 )
 
@@ -95,6 +98,20 @@ def test_round_trip_equinoctial(el):
     r4, v4 = elements_to_state_many(equinoctial_to_elements_many(q2))
     assert np.linalg.norm(r4 - r) <= REL_EQUINOCTIAL * np.linalg.norm(r)
     assert np.linalg.norm(v4 - v) <= REL_EQUINOCTIAL * np.linalg.norm(v)
+
+
+def test_scalar_equinoctial_helpers():
+    r, v = elements_to_state(PAPER_ELEMENTS_2017_09_05)
+    q = state_to_equinoctial(r, v)
+    assert isinstance(q, EquinoctialElements)
+    assert q.a == pytest.approx(PAPER_ELEMENTS_2017_09_05.a, rel=1e-13)
+    e = PAPER_ELEMENTS_2017_09_05
+    # f + i g = e exp(i (argp + raan)), h + i k = tan(i/2) exp(i raan)
+    assert np.hypot(q.f, q.g) == pytest.approx(e.e, rel=1e-10)
+    assert np.hypot(q.h, q.k) == pytest.approx(np.tan(e.i / 2), rel=1e-13)
+    assert np.arctan2(q.k, q.h) % (2 * np.pi) == pytest.approx(e.raan, abs=1e-13)
+    r2, v2 = equinoctial_to_state(q)
+    assert np.linalg.norm(r2 - r) <= REL_ROUNDTRIP * np.linalg.norm(r)
 
 
 def test_circular_and_equatorial_states_round_trip():

@@ -423,6 +423,19 @@ def state_to_equinoctial_many(r, v, mu: float = GM_EARTH_M3_S2) -> np.ndarray:
     return q
 
 
+def state_to_equinoctial(r, v, mu: float = GM_EARTH_M3_S2) -> EquinoctialElements:
+    """Position (3,) m and velocity (3,) m/s -> :class:`EquinoctialElements`."""
+    q = state_to_equinoctial_many(np.reshape(r, (1, 3)), np.reshape(v, (1, 3)), mu)[0]
+    return EquinoctialElements(*q)
+
+
+def equinoctial_to_state(q, mu: float = GM_EARTH_M3_S2) -> tuple[np.ndarray, np.ndarray]:
+    """:class:`EquinoctialElements` (or 6 numbers) -> position (3,) m, velocity (3,) m/s."""
+    x = q.as_array() if isinstance(q, EquinoctialElements) else np.asarray(q, dtype=np.float64)
+    r, v = equinoctial_to_state_many(x.reshape(1, 6), mu)
+    return r[0], v[0]
+
+
 def elements_to_equinoctial_many(el) -> np.ndarray:
     """Keplerian (N, 6) -> modified equinoctial (N, 6)."""
     el = np.atleast_2d(np.asarray(el, dtype=np.float64))
