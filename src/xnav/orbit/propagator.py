@@ -379,7 +379,8 @@ def _deriv_at(y, t, args):
 class _Context:
     """Time-independent model data, loaded once and shared by predictor/final/batch runs."""
 
-    def __init__(self, force: ForceModel, mjdref: int, t_lo: float, t_hi: float):
+    def __init__(self, force: ForceModel, mjdref: int, t_lo: float, t_hi: float,
+                 field=None, ephemeris=None):
         from xnav.earth import EarthOrientation
         from xnav.orbit.forces.gravity import GravityField
         from xnav.solar_system import Ephemeris
@@ -391,14 +392,15 @@ class _Context:
         # the middle of the span: their change within days moves a LEO orbit by < 1 cm/day,
         # while leaving them at the 2005 reference epoch would cost metres per day
         epoch = self.mjdref + 0.5 * (t_lo + t_hi) / 86400.0
-        self.field = GravityField.load(force.gravity_file, nmax=max(force.gravity_degree, 2),
-                                       epoch_mjd=epoch)
-        if force.gravity_degree > self.field.nmax:
+        self.field = field if field is not None else GravityField.load(
+            force.gravity_file, nmax=max(force.gravity_degree, 2), epoch_mjd=epoch)
+        if force.gravity_degree > self.field.nmax:  # pragma: no branch
             raise XnavError(f"{self.field.source}: gravity degree {force.gravity_degree} "
                             f"asked for, the field stops at {self.field.nmax}")
         self.eop = EarthOrientation(self.mjdref, t_lo, t_hi)
-        self.eph = Ephemeris(force.ephemeris_file) if (force.sun or force.moon or force.drag
-                                                     or force.srp) else None
+        need_eph = force.sun or force.moon or force.drag or force.srp
+        self.eph = None if not need_eph else (
+            ephemeris if ephemeris is not None else Ephemeris(force.ephemeris_file))
         self.sw = None
         if force.drag and force.drag_model == "nrlmsise00":
             from xnav.orbit.forces.space_weather import SpaceWeather
@@ -559,7 +561,7 @@ def _pack_y0(y0, stm: bool, nparam: int):
 def propagate(r0, v0, mjdref: int, t0: float, t_end: float, *, step: float = 60.0,
               force: ForceModel = ForceModel(), stm: bool = False, adaptive: bool = False,
               rtol: float = 1e-12, atol: float = 1e-6, max_steps: int = 1_000_000,
-              msis_iterations: int = 1) -> PropagationResult:
+              msis_iterations: int = 1, field=None, ephemeris=None) -> PropagationResult:
     """Propagate a GCRS state (m, m/s) from ``t0`` to ``t_end`` (TT s since ``mjdref``).
 
     Fixed steps of ``step`` s (shortened to divide the span evenly), or with
@@ -567,12 +569,16 @@ def propagate(r0, v0, mjdref: int, t0: float, t_end: float, *, step: float = 60.
     the accepted steps. ``t_end < t0`` propagates backwards. ``stm=True`` adds the 6x6
     state transition matrix and the Cd/Cr sensitivities at every sample.
     ``msis_iterations`` > 1 re-evaluates the MSIS density along the previous result
-    (a check of the predictor approximation; 1 is enough).
+    (a check of the predictor approximation; 1 is enough). ``field`` (a loaded
+    :class:`~xnav.orbit.forces.gravity.GravityField`) and ``ephemeris`` (an open
+    :class:`~xnav.solar_system.Ephemeris`) may be passed to skip loading them again
+    (~0.2 s) when propagating many times; they replace ``force.gravity_file`` and
+    ``force.ephemeris_file``.
     """
     y0 = _check_state(np.concatenate([np.ravel(r0), np.ravel(v0)]))
     nsteps, h = _steps(float(t0), float(t_end), float(step))
     lo, hi = min(t0, t_end), max(t0, t_end)
-    ctx = _Context(force, mjdref, lo, hi)
+    ctx = _Context(force, mjdref, lo, hi, field, ephemeris)
     P = ctx.params(force)
     K, KG = ctx.coefficients(stm)
     nparam = 2 if stm else 0
@@ -669,7 +675,8 @@ def _result(mjdref, tn, y, dy, stm, nfev, meta, force):
 
 
 def propagate_batch(states, mjdref: int, t0: float, t_end: float, *, step: float = 60.0,
-                    force: ForceModel = ForceModel()) -> BatchResult:
+                    force: ForceModel = ForceModel(), field=None,
+                    ephemeris=None) -> BatchResult:
     """Propagate K initial GCRS states ``states`` (K, 6) (m, m/s) on one fixed-step grid.
 
     The time-dependent tables (Earth orientation, Sun, Moon) are computed once for all,
@@ -683,7 +690,7 @@ def propagate_batch(states, mjdref: int, t0: float, t_end: float, *, step: float
     for k in range(states.shape[0]):
         _check_state(states[k], f"candidate {k}")
     nsteps, h = _steps(float(t0), float(t_end), float(step))
-    ctx = _Context(force, mjdref, min(t0, t_end), max(t0, t_end))
+    ctx = _Context(force, mjdref, min(t0, t_end), max(t0, t_end), field, ephemeris)
     P = ctx.params(force)
     K, KG = ctx.coefficients(False)
     times, idx = _grid(float(t0), h, nsteps)
