@@ -160,8 +160,8 @@ def _chi2_hists(phase, dt, cw, unit, off, a, b, c, hw, n_bins, n_part):
     n_part = max(1, min(nchunk, n_part))
     parts = np.zeros((n_part, k_n, n_bins))
     n3 = 3 * n_bins + 1
+    inv_n = 1.0 / n_bins
     for p in nb.prange(n_part):
-        g = np.empty(n3)
         j_lo = p * nchunk // n_part
         j_hi = (p + 1) * nchunk // n_part
         for j in range(j_lo, j_hi):
@@ -177,33 +177,36 @@ def _chi2_hists(phase, dt, cw, unit, off, a, b, c, hw, n_bins, n_part):
                 cj = c[j, k]
                 ap = aj - math.floor(aj)
                 w = abs(bj) * h + 0.5 * abs(cj) * h * h + 1e-13
-                # edges y_u = (u - n) / n; only those in (ap - w, 1 + ap + w] need a count
-                u_lo = max(int(math.floor((ap - w) * n_bins)) + n_bins, 0)
+                # edges y_u = (u - n) / n; the cumulative count G(y_u) is 0 below
+                # ap - w and tot above 1 + ap + w; only the edges between need a count,
+                # and bin (u - 1) mod n gets G(y_u) - G(y_{u-1}).
+                u_lo = max(int(math.floor((ap - w) * n_bins)) + n_bins, 1)
                 u_hi = min(int(math.ceil((1.0 + ap + w) * n_bins)) + n_bins, n3 - 1)
-                for u in range(0, u_lo):
-                    g[u] = 0.0
-                for u in range(u_hi + 1, n3):
-                    g[u] = tot
+                prev = 0.0
+                bidx = (u_lo - 1) % n_bins
                 i0 = lo
                 for u in range(u_lo, u_hi + 1):
-                    y = (u - n_bins) / n_bins
+                    y = (u - n_bins) * inv_n
                     if y <= ap - w:
-                        g[u] = 0.0
+                        gu = 0.0
                     elif y > 1.0 + ap + w:
-                        g[u] = tot
+                        gu = tot
                     else:
                         i0 = _lower_bound(phase, i0, hi, y - ap - w)
-                        cnt = float(i0 - lo) if unit else cw[i0] - cw[lo]
+                        gu = float(i0 - lo) if unit else cw[i0] - cw[lo]
                         x1 = y - ap + w
                         i = i0
                         while i < hi and phase[i] < x1:
                             d = float(dt[i])
                             if phase[i] + ap + (bj * d + 0.5 * cj * d * d) < y:
-                                cnt += 1.0 if unit else cw[i + 1] - cw[i]
+                                gu += 1.0 if unit else cw[i + 1] - cw[i]
                             i += 1
-                        g[u] = cnt
-                for u in range(3 * n_bins):
-                    parts[p, k, u % n_bins] += g[u + 1] - g[u]
+                    parts[p, k, bidx] += gu - prev
+                    prev = gu
+                    bidx += 1
+                    if bidx == n_bins:
+                        bidx = 0
+                parts[p, k, bidx] += tot - prev
     out = np.zeros((k_n, n_bins))
     for p in range(n_part):
         out += parts[p]
