@@ -54,6 +54,8 @@ def test_parse_and_format_epoch():
     d, s = parse_epoch("2017-09-05T07:59:00")
     assert d == 58001 and s == pytest.approx(7 * 3600 + 59 * 60 + 69.184, abs=1e-9)
     assert format_epoch(d, s) == "2017-09-05T07:59:00.000"
+    # an instant a few ns before midnight rounds into the next day, never to second 60
+    assert format_epoch(d, 86400.0 + 69.184 - 3e-9) == "2017-09-06T00:00:00.000"
     d2, s2 = parse_epoch("MJD58001.5", scale="TT")
     assert (d2, s2) == (58001, 43200.0)
     for bad in ("2017-13-45", "yesterday", "MJDxyz", "2017-09-05T25:00:00"):

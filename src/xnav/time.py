@@ -167,9 +167,9 @@ def format_epoch(mjdref: int, t_tt: float) -> str:
     """ISO UTC string of a TT instant (for reports)."""
     tai = float(t_tt) - TT_MINUS_TAI_S
     dat = float(tai_minus_utc(to_mjd(mjdref, tai))[0])
-    utc = tai - dat
+    utc = round(tai - dat, 3)  # round first, so that 59.9996 s carries into the next minute
     day = int(np.floor(utc / DAY_S))
-    sec = utc - day * DAY_S
+    sec = round(utc - day * DAY_S, 3)
     iy, im, id_, _ = erfa.jd2cal(MJD_TO_JD, float(mjdref + day))
     hh = int(sec // 3600)
     mi = int((sec - hh * 3600) // 60)
