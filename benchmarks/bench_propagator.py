@@ -163,13 +163,17 @@ def main():
 
     fld = GravityField.load(nmax=70, epoch_mjd=mjdref + (t_end + bspan / 2) / 86400.0)
     eph = Ephemeris()
+    from xnav.orbit.forces.space_weather import SpaceWeather
+
+    swd = SpaceWeather.load()
     t_r, _ = best_of(lambda: [propagate(s[:3], s[3:], mjdref, t_end, t_end + bspan, force=fm,
-                                        field=fld, ephemeris=eph) for s in states[:n_sep]], 1)
+                                        field=fld, ephemeris=eph, space_weather=swd)
+                              for s in states[:n_sep]], 1)
     per_reuse = t_r / n_sep
     print(f"batch of {args.batch} candidates over {args.batch_hours:g} h: {t_b:7.3f} s "
           f"({t_b / args.batch * 1e3:.1f} ms each); separate calls: {per_sep * 1e3:.1f} ms each "
           f"(timed on {n_sep}) -> batch / separate = {t_b / (per_sep * args.batch):.2f}; "
-          f"separate with field+ephemeris reused: {per_reuse * 1e3:.1f} ms each "
+          f"separate with field, ephemeris, space weather reused: {per_reuse * 1e3:.1f} ms each "
           f"-> batch / those = {t_b / (per_reuse * args.batch):.2f}")
     print(f"  scaled to {args.days:g} days: batch of {args.batch} ~ "
           f"{t_b * span / bspan:.0f} s on one core")

@@ -169,7 +169,7 @@ def test_one_day_gravity70_sun_moon_within_1m(ore):
                     force=ForceModel(gravity_degree=70, sun=True, moon=True))
     rx, _ = res.sample(t_out)
     err = np.linalg.norm(rx - ro, axis=1)
-    print("xnav - Orekit, 70x70+Sun+Moon, per hour (m):", np.round(err, 4))
+    print("xnav - Orekit, 70x70+Sun+Moon: max %.4f m over the day" % err.max())
     assert err.max() <= 1.0
     # and the comparison is sharp: dropping the Moon moves the orbit by ~40 m in a day,
     # tens of thousands of times the agreement (~1 mm measured)
@@ -193,7 +193,7 @@ def test_one_day_drag_hp_and_srp(ore):
     rn, _ = propagate(r0, v0, MJDREF, 0.0, 86400.0, force=ForceModel()).sample(t_out)
     err = np.linalg.norm(rx - ro, axis=1)
     effect = np.linalg.norm(rn - ro, axis=1)
-    print("HP drag + SRP: xnav - Orekit (m):", np.round(err, 3), " effect (m):",
+    print("HP drag + SRP: xnav - Orekit max %.3f m, effect (m):" % err.max(),
           np.round(effect[-1], 1))
     assert effect[-1] > 1000.0
     assert err.max() <= 2.0
@@ -216,7 +216,7 @@ def test_one_day_nrlmsise00_and_srp(ore):
     rn, _ = propagate(r0, v0, MJDREF, 0.0, 86400.0, force=ForceModel()).sample(t_out)
     err = np.linalg.norm(rx - ro, axis=1)
     effect = np.linalg.norm(rn - ro, axis=1)
-    print("MSIS drag + SRP: xnav - Orekit (m):", np.round(err, 3), " effect (m):",
+    print("MSIS drag + SRP: xnav - Orekit max %.3f m, effect (m):" % err.max(),
           np.round(effect[-1], 1))
     assert effect[-1] > 1000.0
     assert err.max() <= 10.0

@@ -380,7 +380,7 @@ class _Context:
     """Time-independent model data, loaded once and shared by predictor/final/batch runs."""
 
     def __init__(self, force: ForceModel, mjdref: int, t_lo: float, t_hi: float,
-                 field=None, ephemeris=None):
+                 field=None, ephemeris=None, space_weather=None):
         from xnav.earth import EarthOrientation
         from xnav.orbit.forces.gravity import GravityField
         from xnav.solar_system import Ephemeris
@@ -405,7 +405,8 @@ class _Context:
         if force.drag and force.drag_model == "nrlmsise00":
             from xnav.orbit.forces.space_weather import SpaceWeather
 
-            self.sw = SpaceWeather.load(force.space_weather_file)
+            self.sw = space_weather if space_weather is not None else SpaceWeather.load(
+                force.space_weather_file)
         # TDB - TT on a 30-min grid (its shortest geocentric periods are ~half a month;
         # the spline error is < 1e-12 s)
         from scipy.interpolate import CubicSpline
@@ -561,7 +562,8 @@ def _pack_y0(y0, stm: bool, nparam: int):
 def propagate(r0, v0, mjdref: int, t0: float, t_end: float, *, step: float = 60.0,
               force: ForceModel = ForceModel(), stm: bool = False, adaptive: bool = False,
               rtol: float = 1e-12, atol: float = 1e-6, max_steps: int = 1_000_000,
-              msis_iterations: int = 1, field=None, ephemeris=None) -> PropagationResult:
+              msis_iterations: int = 1, field=None, ephemeris=None,
+              space_weather=None) -> PropagationResult:
     """Propagate a GCRS state (m, m/s) from ``t0`` to ``t_end`` (TT s since ``mjdref``).
 
     Fixed steps of ``step`` s (shortened to divide the span evenly), or with
@@ -571,14 +573,15 @@ def propagate(r0, v0, mjdref: int, t0: float, t_end: float, *, step: float = 60.
     ``msis_iterations`` > 1 re-evaluates the MSIS density along the previous result
     (a check of the predictor approximation; 1 is enough). ``field`` (a loaded
     :class:`~xnav.orbit.forces.gravity.GravityField`) and ``ephemeris`` (an open
-    :class:`~xnav.solar_system.Ephemeris`) may be passed to skip loading them again
-    (~0.2 s) when propagating many times; they replace ``force.gravity_file`` and
-    ``force.ephemeris_file``.
+    :class:`~xnav.solar_system.Ephemeris`) and ``space_weather`` (a loaded
+    :class:`~xnav.orbit.forces.space_weather.SpaceWeather`) may be passed to skip loading
+    them again (~0.2 s each) when propagating many times; they replace
+    ``force.gravity_file``, ``force.ephemeris_file`` and ``force.space_weather_file``.
     """
     y0 = _check_state(np.concatenate([np.ravel(r0), np.ravel(v0)]))
     nsteps, h = _steps(float(t0), float(t_end), float(step))
     lo, hi = min(t0, t_end), max(t0, t_end)
-    ctx = _Context(force, mjdref, lo, hi, field, ephemeris)
+    ctx = _Context(force, mjdref, lo, hi, field, ephemeris, space_weather)
     P = ctx.params(force)
     K, KG = ctx.coefficients(stm)
     nparam = 2 if stm else 0
@@ -675,8 +678,8 @@ def _result(mjdref, tn, y, dy, stm, nfev, meta, force):
 
 
 def propagate_batch(states, mjdref: int, t0: float, t_end: float, *, step: float = 60.0,
-                    force: ForceModel = ForceModel(), field=None,
-                    ephemeris=None) -> BatchResult:
+                    force: ForceModel = ForceModel(), field=None, ephemeris=None,
+                    space_weather=None) -> BatchResult:
     """Propagate K initial GCRS states ``states`` (K, 6) (m, m/s) on one fixed-step grid.
 
     The time-dependent tables (Earth orientation, Sun, Moon) are computed once for all,
@@ -690,7 +693,8 @@ def propagate_batch(states, mjdref: int, t0: float, t_end: float, *, step: float
     for k in range(states.shape[0]):
         _check_state(states[k], f"candidate {k}")
     nsteps, h = _steps(float(t0), float(t_end), float(step))
-    ctx = _Context(force, mjdref, min(t0, t_end), max(t0, t_end), field, ephemeris)
+    ctx = _Context(force, mjdref, min(t0, t_end), max(t0, t_end), field, ephemeris,
+                   space_weather)
     P = ctx.params(force)
     K, KG = ctx.coefficients(False)
     times, idx = _grid(float(t0), h, nsteps)

@@ -10,8 +10,8 @@ downloaded at run time, and so that xnav and Orekit are driven by the same numbe
 Format (https://celestrak.org/SpaceData/SpaceWx-format.php): fixed columns
 (FORMAT(I4,I3,I3,I5,I3,8I3,I4,8I4,I4,F4.1,I2,I4,F6.1,I2,5F6.1)), one line per
 UTC day in the sections ``BEGIN OBSERVED`` / ``BEGIN DAILY_PREDICTED`` /
-``BEGIN MONTHLY_PREDICTED``; the monthly-predicted section has no 3-hourly Ap and is
-used with its daily Ap repeated.
+``BEGIN MONTHLY_PREDICTED`` (one record per month: only the days it names can be
+looked up).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import numpy as np
 from xnav.errors import XnavError
 
 _SECTIONS = ("OBSERVED", "DAILY_PREDICTED", "MONTHLY_PREDICTED")
+_WIDTH = 130
 
 
 def default_space_weather_path() -> Path:
@@ -63,7 +64,8 @@ class SpaceWeather:
         except OSError as exc:
             raise XnavError(f"{path}: cannot read the space-weather file ({exc.strerror}); "
                             "give the path of a CSSI SpaceWeather-All-v1.2.txt file") from None
-        rows = []
+        data = []
+        first_line = []
         section = None
         for lineno, line in enumerate(lines, 1):
             s = line.strip()
@@ -73,41 +75,50 @@ class SpaceWeather:
             if s.startswith("END "):
                 section = None
                 continue
-            if section not in _SECTIONS or not s:
-                continue
-            try:
-                y, mo, d = int(line[0:4]), int(line[4:7]), int(line[7:10])
-                ap3 = [int(line[46 + 4 * k:50 + 4 * k]) for k in range(8)] \
-                    if section != "MONTHLY_PREDICTED" else None
-                ap = int(line[78:82])
-                f107_obs = float(line[112:118])
-                ctr81_obs = float(line[118:124])
-            except ValueError:
-                raise XnavError(f"{path}, line {lineno}: not a CSSI space-weather record "
-                                f"({line[:40]!r}...); use an unmodified "
-                                "SpaceWeather-All-v1.2.txt") from None
-            if ap3 is None:
-                ap3 = [ap] * 8
-            rows.append((y, mo, d, ap3, ap, f107_obs, ctr81_obs))
-        if not rows:
+            if section in _SECTIONS and s:
+                data.append(line.ljust(_WIDTH)[:_WIDTH])
+                first_line.append(lineno)
+        if not data:
             raise XnavError(f"{path}: no OBSERVED/PREDICTED records found; is this a CSSI "
                             "SpaceWeather-All-v1.2.txt file?")
+        # fixed columns, converted column-wise by numpy (a per-line parse of the 25,000
+        # records costs ~0.3 s, this ~20 ms)
+        chars = np.array(data, dtype=f"S{_WIDTH}").view("S1").reshape(len(data), _WIDTH)
+
+        def column(a, b, what):
+            field = np.ascontiguousarray(chars[:, a:b]).view(f"S{b - a}").ravel()
+            try:
+                return field.astype(np.float64)
+            except ValueError:
+                for k, raw in enumerate(field):
+                    try:
+                        float(raw)
+                    except ValueError:
+                        raise XnavError(
+                            f"{path}, line {first_line[k]}: {what} {raw.decode(errors='replace')!r} "
+                            "is not a number; use an unmodified SpaceWeather-All-v1.2.txt") from None
+                raise
+
+        y = column(0, 4, "year").astype(np.int64)
+        mo = column(4, 7, "month").astype(np.int64)
+        d = column(7, 10, "day").astype(np.int64)
+        ap3 = np.stack([column(46 + 4 * k, 50 + 4 * k, "3-hour ap") for k in range(8)], axis=1)
+        ap = column(78, 82, "daily Ap")
+        f107_obs = column(112, 118, "observed F10.7")
+        ctr81_obs = column(118, 124, "observed F10.7 81-day average")
         import erfa
 
-        y = np.array([r[0] for r in rows])
-        mo = np.array([r[1] for r in rows])
-        d = np.array([r[2] for r in rows])
-        jd1, jd2 = erfa.cal2jd(y, mo, d)
+        try:
+            jd1, jd2 = erfa.cal2jd(y, mo, d)
+        except Exception:
+            raise XnavError(f"{path}: a record has an impossible date; use an unmodified "
+                            "SpaceWeather-All-v1.2.txt") from None
         mjd = np.rint(jd1 + jd2 - 2400000.5).astype(np.int64)
         order = np.argsort(mjd, kind="stable")
         mjd, keep = np.unique(mjd[order], return_index=True)
         idx = order[keep]
-        return cls(mjd=mjd,
-                   ap3=np.array([rows[i][3] for i in idx], dtype=np.float64),
-                   ap=np.array([rows[i][4] for i in idx], dtype=np.float64),
-                   f107_obs=np.array([rows[i][5] for i in idx]),
-                   f107_ctr81_obs=np.array([rows[i][6] for i in idx]),
-                   path=str(path))
+        return cls(mjd=mjd, ap3=ap3[idx], ap=ap[idx], f107_obs=f107_obs[idx],
+                   f107_ctr81_obs=ctr81_obs[idx], path=str(path))
 
     def _day_index(self, day: np.ndarray) -> np.ndarray:
         i = day - self.mjd[0]
