@@ -254,6 +254,7 @@ class NavigationOutcome:
     converged: bool
     message: str
     engine_info: dict = field(default_factory=dict)
+    final: PassResult | None = None  # the bootstrap pass the estimate and errors come from
 
 
 def candidates_for(centre: np.ndarray, grid: Grid, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -274,6 +275,8 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
 
     ``family(elements (K, 6)) -> list[Trajectory]``: candidate orbits over the data span.
     ``progress(n)``: called with the number of candidate evaluations done.
+    ``max_iterations=0`` is the paper's method exactly: one bootstrap pass of the six
+    scans at the prior, no iteration.
 
     Each pass scans the six elements in turn and moves the centre to each optimum as
     soon as it is found (Gauss-Seidel: with the elements correlated -- argp and M are
@@ -348,6 +351,16 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
             scans[name] = rows
         return scans
 
+    if max_iterations == 0:  # the paper's method exactly: one set of scans at the prior
+        scans = scan_all(centre, bootstrap)
+        final = PassResult(centre.copy(), scans, np.full(6, np.nan))
+        comb = scans["combined"]
+        bad = [r.element for r in comb if not r.fit.ok]
+        sig = np.array([r.sigma for r in comb])
+        final.moves = np.abs(np.array([r.optimum for r in comb])) / sig
+        msg = ("single pass at the prior (no iteration)" +
+               (f"; the Gaussian fit of {', '.join(bad)} failed" if bad else ""))
+        return _outcome(prior, centre, passes, final, False, msg, info)
     for it in range(max_iterations):
         start = centre.copy()
         rows = []
@@ -360,11 +373,14 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
                 progress(len(trajs))
             r = errors_from_scan(el, centre[k], dev, y, None)
             rows.append(r)
-            if not r.fit.ok:
-                passes.append(PassResult(start, {"combined": rows}, np.full(6, np.nan)))
-                return _outcome(prior, centre, passes, final, False,
-                                f"pass {it + 1}: the Gaussian fit of {el} failed ({r.fit.message})", info)
-            centre[k] += r.optimum
+            if r.fit.ok:
+                step = r.optimum
+            elif np.isfinite(r.fit.centre):
+                # optimum beyond the grid: move to the grid's edge and rescan next pass
+                step = float(np.clip(r.fit.centre, dev[0], dev[-1]))
+            else:  # no fit at all: move to the best grid point
+                step = float(dev[int(np.argmax(y))])
+            centre[k] += step
             centre[1] = max(centre[1], 0.0)
         move = centre - start
         moves = np.abs(move) / sigma if sigma is not None else np.full(6, np.inf)
@@ -411,6 +427,4 @@ def _outcome(prior, centre, passes, final, converged, msg, info) -> NavigationOu
             continue
         per[name] = (final.centre + np.array([r.optimum if r.fit.ok else np.nan for r in rows]),
                      np.array([r.sigma for r in rows]), np.array([r.bootstrap_sigma for r in rows]))
-    out = NavigationOutcome(prior, est, sig, per, passes + [final], converged, msg, info)
-    out.final = final
-    return out
+    return NavigationOutcome(prior, est, sig, per, passes + [final], converged, msg, info, final)
