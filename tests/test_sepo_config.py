@@ -1,0 +1,106 @@
+"""Bad navigation configurations are refused before any work, with a clear message."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from xnav.errors import XnavError
+from xnav.sepo.config import apply_overrides, config_from_tables, load_config
+from xnav.sepo.pipeline import prepare
+
+ELEMENTS = dict(a_km=6922.8781, e=0.00181017, i_deg=42.9715, raan_deg=207.0229,
+                argp_deg=116.9049, M_deg=22.5215)
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    """A 40-minute simulated LE observation (events, orbit, par) by xnav simulate."""
+    out = tmp_path_factory.mktemp("sim")
+    from xnav.cli.simulate import main
+
+    rc = main(["-o", str(out), "--instrument", "LE", "--start", "2017-09-05T07:15:00",
+               "--end", "2017-09-05T07:59:00", "--no-progress", "-q"])
+    assert rc == 0
+    return out
+
+
+def _toml(path: Path, inputs: dict, extra: str = "", prior: dict | None = ELEMENTS) -> Path:
+    lines = ["[inputs]"]
+    for k, v in inputs.items():
+        lines.append(f"{k} = {v!r}".replace("'", '"'))
+    if prior:
+        lines.append("[prior]")
+        lines += [f"{k} = {v}" for k, v in prior.items()]
+    path.write_text("\n".join(lines) + "\n" + extra)
+    return path
+
+
+def _inputs(sim):
+    return {"events": [str(sim / "le_evt.fits")], "par": str(sim / "pulsar.par")}
+
+
+def test_good_configuration_prepares(sim, tmp_path):
+    cfg = load_config(_toml(tmp_path / "ok.toml", _inputs(sim)))
+    prep = prepare(cfg)
+    assert prep.names and prep.times[0].size > 1000
+    assert prep.t0 == pytest.approx(prep.t_stop)  # default t0: the end of the data
+    assert set(prep.hashes) == {str(sim / "le_evt.fits"), str(sim / "pulsar.par")}
+
+
+def test_missing_file(sim, tmp_path):
+    inp = _inputs(sim)
+    inp["events"] = [str(tmp_path / "nope_evt.fits")]
+    cfg = load_config(_toml(tmp_path / "c.toml", inp))
+    with pytest.raises(XnavError, match="nope_evt.fits not found"):
+        prepare(cfg)
+
+
+def test_grid_without_prior(sim, tmp_path):
+    with pytest.raises(XnavError, match=r"\[grid\].*a range .* does not contain the prior"):
+        cfg = load_config(_toml(tmp_path / "c.toml", _inputs(sim), "[grid]\na_m = [20, 200, 20]\n"))
+        prepare(cfg)
+
+
+def test_unknown_key_and_statistic(tmp_path):
+    with pytest.raises(XnavError, match=r"\[grid\] unknown key\(s\) a_km"):
+        config_from_tables({"inputs": {"events": ["x"], "par": "p"}, "grid": {"a_km": [1, 2, 3]}}, "t.toml")
+    with pytest.raises(XnavError, match="statistic kind 'xx'"):
+        config_from_tables({"inputs": {"events": ["x"], "par": "p"}, "statistic": {"kind": "xx"}}, "t.toml")
+    with pytest.raises(XnavError, match="--prior"):
+        apply_overrides(config_from_tables({"inputs": {"events": ["x"], "par": "p"}}, "t.toml"),
+                        prior="1,2,3")
+
+
+def test_mismatched_pulsar(sim, tmp_path):
+    par = (sim / "pulsar.par").read_text().replace("05:34:31.973", "08:35:20.611").replace(
+        "+22:00:52.06", "-45:10:34.87")  # the Vela pulsar's position
+    (tmp_path / "vela.par").write_text(par)
+    inp = _inputs(sim)
+    inp["par"] = str(tmp_path / "vela.par")
+    with pytest.raises(XnavError, match="RA_OBJ/DEC_OBJ .* not of that pulsar"):
+        prepare(load_config(_toml(tmp_path / "c.toml", inp)))
+
+
+def test_events_outside_orbit(sim, tmp_path):
+    from xnav.io.orbits import read_orbit, write_orbit_fits
+
+    orb = read_orbit(sim / "orbit.fits")
+    short = orb.sliced(orb.start, orb.start + 0.6 * (orb.stop - orb.start))
+    write_orbit_fits(tmp_path / "short.fits", short)
+    inp = _inputs(sim)
+    inp["orbit"] = str(tmp_path / "short.fits")
+    with pytest.raises(XnavError, match="covers only"):
+        prepare(load_config(_toml(tmp_path / "c.toml", inp, prior=None)))
+
+
+def test_cli_refuses_with_one_line(sim, tmp_path):
+    cfg = _toml(tmp_path / "c.toml", _inputs(sim), "[grid]\ni_deg = [0.1, 0.5, 0.05]\n")
+    out = tmp_path / "r.json"
+    p = subprocess.run([sys.executable, "-m", "xnav", "navigate", str(cfg), "-o", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert p.stderr.count("\n") == 1 and "xnav navigate: error:" in p.stderr
+    assert "does not contain the prior" in p.stderr
+    assert not out.exists()
