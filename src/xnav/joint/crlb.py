@@ -87,6 +87,23 @@ class OrbitPartials:
     jacobian: np.ndarray          # d(r, v)(t0) / d elements (6, 6)
     trajectory: object            # xnav.trajectory.Trajectory of the propagation
     force_terms: list = field(default_factory=list)
+    dv_dtheta: np.ndarray | None = None     # (N, 3, 6)
+    acceleration: np.ndarray | None = None  # (N, 3)
+
+    def sample(self, times):
+        """r (N, 3) and d r / d theta (N, 3, 6) at any times in the span: quintic Hermite
+        for r (1e-5 m at 60 s), cubic Hermite for the partials with d v / d theta as
+        their time derivative (the STM's velocity rows): ~5e-8 relative at 60 s in LEO."""
+        from xnav.orbit.integrators import hermite_quintic
+
+        r, _ = hermite_quintic(self.t, self.r, self.v, self.acceleration, times)
+        return r, cubic_hermite(self.t, self.dr_dtheta, self.dv_dtheta, times)
+
+    def position(self, times):
+        """r (N, 3) only (quintic Hermite): for many times (photons)."""
+        from xnav.orbit.integrators import hermite_quintic
+
+        return hermite_quintic(self.t, self.r, self.v, self.acceleration, times)[0]
 
 
 def orbit_partials(elements, mjdref: int, epoch: float, t_start: float, t_stop: float,
@@ -104,7 +121,7 @@ def orbit_partials(elements, mjdref: int, epoch: float, t_start: float, t_stop: 
     el = np.asarray(elements.as_array() if isinstance(elements, Elements) else elements, float)
     r0, v0 = elements_to_state(Elements.from_array(el))
     J = jacobian_elements_to_state(Elements.from_array(el))
-    ts, rs, vs, phis = [], [], [], []
+    ts, rs, vs, phis, accs = [], [], [], [], []
     k_lo = math.floor((t_start - epoch) / step)
     k_hi = math.ceil((t_stop - epoch) / step)
     for k_end in (k_lo, k_hi):
@@ -117,6 +134,7 @@ def orbit_partials(elements, mjdref: int, epoch: float, t_start: float, t_stop: 
         rs.append(tr.r)
         vs.append(tr.v)
         phis.append(res.stm)
+        accs.append(res.acceleration)
     if not ts:
         raise XnavError("orbit_partials: empty span")
     t = np.concatenate(ts)
@@ -124,9 +142,26 @@ def orbit_partials(elements, mjdref: int, epoch: float, t_start: float, t_stop: 
     r = np.concatenate(rs)[idx]
     v = np.concatenate(vs)[idx]
     phi = np.concatenate(phis)[idx]
+    acc = np.concatenate(accs)[idx]
     dr = np.einsum("nij,jk->nik", phi[:, :3, :], J)
+    dv = np.einsum("nij,jk->nik", phi[:, 3:, :], J)
     traj = Trajectory(mjdref, t, r, v, source="propagated with STM (xnav.joint.crlb)")
-    return OrbitPartials(int(mjdref), float(epoch), el, t, r, v, dr, J, traj, force.terms())
+    return OrbitPartials(int(mjdref), float(epoch), el, t, r, v, dr, J, traj, force.terms(),
+                         dv, acc)
+
+
+def cubic_hermite(t_nodes, y, dy, t):
+    """Cubic Hermite interpolation of arrays ``y`` (N, ...) with time derivatives ``dy``."""
+    t = np.asarray(t, float)
+    i = np.clip(np.searchsorted(t_nodes, t, side="right") - 1, 0, t_nodes.size - 2)
+    h = t_nodes[i + 1] - t_nodes[i]
+    s = (t - t_nodes[i]) / h
+    shape = (-1,) + (1,) * (y.ndim - 1)
+    s = s.reshape(shape)
+    h = h.reshape(shape)
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * y[i] + (s3 - 2 * s2 + s) * h * dy[i]
+            + (-2 * s3 + 3 * s2) * y[i + 1] + (s3 - s2) * h * dy[i + 1])
 
 
 # ------------------------------------------------------------------ pulsars

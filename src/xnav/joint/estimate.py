@@ -1,0 +1,588 @@
+"""Joint orbit estimation: maximise a template-free pulse statistic over all six elements.
+
+The paper scans one element at a time with the other five fixed. Here the six
+osculating elements theta = (a, e, i, raan, argp, M) at the epoch t0 are fitted at once
+by Levenberg-Marquardt on analytic derivatives, with the statistic's own invariance to
+a constant phase shift playing the role of the phase-offset nuisance.
+
+Statistic
+---------
+Photons are phased once with a reference orbit (the prior); a candidate orbit differs
+from it by the phase shift ``dphi(t) = f(t) (r(t; theta) - r_ref(t)) . u(t)`` with
+``u = n / c + v_E / c^2`` (the orbit-dependent delay, as in :mod:`xnav.sepo.engine`).
+Per time chunk j (centre t_j, half-length h_j) the shift is the quadratic through its
+values at t_j - h_j, t_j, t_j + h_j: ``dphi = a_j + b_j dt + c_j dt^2 / 2``, and the
+chunk keeps the moments ``S_pjm = sum_i w_i dt_i^p exp(2 pi i m phi_i)``, p = 0, 1, 2,
+so that the harmonic sums of a candidate are
+
+    C_m = sum_j exp(i tau a_j) [S_0 + i tau b_j S_1 + (i tau c_j / 2 - tau^2 b_j^2 / 2) S_2],
+    tau = 2 pi m
+
+(second order in the within-chunk variation of the shift, which is ~1e-6 cycles for a
+10 s chunk and a 10 km offset: the expansion's error is ~1e-12 of the statistic). The
+statistic is ``S = (2 / N) sum_m w_m |C_m|^2`` with weights ``w_m``:
+
+* ``z2``: ``w_m = 1`` for m <= n: the Z^2_n of Buccheri et al. (1983);
+* ``chi2``: ``w_m = sinc^2(m / n_bins)`` for m < n_bins: the paper's n-bin chi-square
+  averaged over the position of the bin grid. Derivation: two photons share a bin with
+  probability ``max(0, 1 - n |phi - phi'|)`` over a uniform grid offset, a triangle whose
+  Fourier series is ``(1/n) sum_k sinc^2(k / n) exp(2 pi i k (phi - phi'))``; so
+  ``E[sum_b n_b^2] = (1/n) sum_k sinc^2(k/n) |C_k|^2`` and
+  ``E[chi2] = (n / N) E[sum_b n_b^2] - N = (2 / N) sum_{k >= 1} sinc^2(k / n) |C_k|^2``.
+  The binned chi-square itself is a step function of theta (a photon crossing a bin
+  edge changes it by a jump) that no Newton method can use; its grid-averaged form is
+  smooth and has the same expectation. Harmonics from n_bins on are dropped
+  (sinc^2 vanishes at m = n_bins and its later lobes weigh < 1/pi^2).
+
+The derivatives are analytic through the compressed data: ``dC_m / d theta = sum_j
+(dC_mj / d(a, b, c)_j) d(a, b, c)_j / d theta``, where ``d(a, b, c)_j / d theta`` are the
+same three-node combinations of ``f u . d r / d theta`` and ``d r(t) / d theta =
+Phi_r(t, t0) J(theta)`` comes from the propagator's STM (:mod:`xnav.joint.crlb`). The
+Hessian keeps every term except the second derivative of the orbit with respect to the
+elements (multiplied by the per-chunk score, which averages to zero at the maximum).
+
+Why Z^2 / 2 is a log-likelihood (the covariance)
+------------------------------------------------
+For a weak pulse the photon phases follow ``p(phi) = 1 + sum_m 2 Re(alpha_m^*
+exp(2 pi i m phi))`` with unknown alpha_m (the template, free: "template-free"; its
+phases include the constant offset). Expanding the Poisson log-likelihood to second
+order in alpha and maximising over alpha gives ``max_alpha log L = sum_m |C_m|^2 / N =
+Z^2 / 2``: half the statistic is the profile log-likelihood of theta with the template
+and the phase offset profiled out. Its curvature ``-d^2 (S/2) / d theta^2`` is then the
+observed Fisher information and its inverse the covariance (with a Gaussian prior,
+``+ J^T C^-1 J``). For a strong pulse, or for the chi-square weights, S / 2 is not
+exactly a log-likelihood; the covariance is then the sandwich ``F^-1 V F^-1``. Linearising
+the score over photons gives ``V = kappa F`` with one scalar per photon set:
+
+    kappa = 2 E[h(phi)^2] / sum_m w_m tau^2 |alpha_m|^2,
+    h(phi) = sum_m w_m Re(i tau alpha_m^* exp(i tau phi)),
+
+which is 1 for Z^2 in the weak-signal limit (E[h^2] = sum tau^2 |alpha|^2 / 2 for a
+nearly uniform phase distribution). E[h^2] needs harmonics up to 2n of the photons,
+which the compression keeps (p = 0 only). :mod:`xnav.joint.covariance` cross-checks the
+result with a bootstrap of the photons.
+
+Several event lists: each :class:`PhotonSet` has its own direction and frequency
+(pulsar), reference phases and chunks; sets with the same ``group`` share one template
+and phase offset (their C_m add coherently: instruments of one pulsar with the same
+profile), sets in different groups add their statistics (the paper's "all detectors").
+
+No library maximises a pulsar statistic over orbit elements through an STM; hence this
+module. The bookkeeping is vectorised numpy over chunks; the photon compression is a
+numba kernel (one pass over the photons, parallel over chunks).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numba as nb
+import numpy as np
+
+from xnav.errors import XnavError
+from xnav.joint import crlb
+
+TWO_PI = 2.0 * math.pi
+DEFAULT_CHUNK_S = 10.0
+MAX_ITER = 50
+#: Convergence: the Newton step is below this many sigma (in the curvature's metric).
+STEP_TOL_SIGMA = 1e-3
+
+
+# --------------------------------------------------------------------------- statistic
+@dataclass(frozen=True)
+class JointStatistic:
+    """``z2`` (Z^2_n, ``n_harmonics``) or ``chi2`` (grid-averaged n-bin chi-square)."""
+
+    kind: str = "z2"
+    n_harmonics: int = 2
+    n_bins: int = 50
+
+    def __post_init__(self):
+        if self.kind not in ("z2", "chi2"):
+            raise XnavError(f"statistic {self.kind!r}: the joint fit supports z2 and chi2")
+        if self.kind == "z2" and not 1 <= self.n_harmonics <= 64:
+            raise XnavError(f"statistic n_harmonics = {self.n_harmonics}: expected 1..64")
+        if self.kind == "chi2" and not 2 <= self.n_bins <= 256:
+            raise XnavError(f"statistic n_bins = {self.n_bins}: expected 2..256")
+
+    @property
+    def weights(self) -> np.ndarray:
+        if self.kind == "z2":
+            return np.ones(self.n_harmonics)
+        m = np.arange(1, self.n_bins)
+        return np.sinc(m / self.n_bins) ** 2
+
+    @property
+    def harmonics(self) -> int:
+        return self.weights.size
+
+    def describe(self) -> str:
+        return (f"Z^2_{self.n_harmonics}" if self.kind == "z2"
+                else f"chi2 ({self.n_bins} bins, grid-averaged)")
+
+
+# --------------------------------------------------------------------------- photons
+@dataclass
+class PhotonSet:
+    """One event list: TT times (s since ``mjdref``), phases computed with ``reference``.
+
+    ``u(t)``: (N, 3) s/m, ``n / c + v_E / c^2``; ``frequency(t)``: Hz. ``group``: sets with
+    the same group share template and phase offset (default: the set's own name).
+    """
+
+    t: np.ndarray
+    phase: np.ndarray
+    reference: object
+    u: Callable
+    frequency: Callable
+    mjdref: int
+    name: str = "events"
+    group: str | None = None
+    direction: np.ndarray | None = None
+
+
+@nb.njit(parallel=True, cache=True)
+def _chunk_moments(phase, dt, w, off, m_max, p_max):
+    nchunk = off.size - 1
+    s = np.zeros((nchunk, p_max + 1, m_max), dtype=np.complex128)
+    for j in nb.prange(nchunk):
+        for i in range(off[j], off[j + 1]):
+            wi = w[i]
+            if wi == 0.0:
+                continue
+            z = np.exp(1j * TWO_PI * phase[i])
+            zm = 1.0 + 0.0j
+            d = dt[i]
+            for m in range(m_max):
+                zm = zm * z
+                v = wi * zm
+                for p in range(p_max + 1):
+                    s[j, p, m] += v
+                    v = v * d
+    return s
+
+
+@dataclass
+class CompressedSet:
+    """Per-chunk moments of one photon set, with the reference delay at the chunk nodes."""
+
+    name: str
+    group: str
+    mjdref: int
+    t_centre: np.ndarray
+    h: np.ndarray
+    nodes: np.ndarray            # (J, 3) node times
+    fu: np.ndarray               # (J, 3, 3) f(t) u(t) at the nodes
+    tau_ref: np.ndarray          # (J, 3) f u . r_ref at the nodes (cycles)
+    moments: np.ndarray          # (J, 3, M)
+    moments0_ext: np.ndarray     # (J, 2M) p = 0 up to 2M harmonics
+    total: float
+    # for the bootstrap: the photons in chunk order
+    order: np.ndarray = field(repr=False, default=None)
+    off: np.ndarray = field(repr=False, default=None)
+    frac: np.ndarray = field(repr=False, default=None)
+    dt: np.ndarray = field(repr=False, default=None)
+    direction: np.ndarray | None = None
+
+    def with_weights(self, w_input_order: np.ndarray, m: int) -> "CompressedSet":
+        w = np.ascontiguousarray(np.asarray(w_input_order, float)[self.order])
+        mom = _chunk_moments(self.frac, self.dt, w, self.off, m, 2)
+        ext = _chunk_moments(self.frac, self.dt, w, self.off, 2 * m, 0)[:, 0, :]
+        out = CompressedSet(**{**self.__dict__})
+        out.moments, out.moments0_ext, out.total = mom, ext, float(w.sum())
+        return out
+
+
+def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK_S,
+             weights: np.ndarray | None = None) -> CompressedSet:
+    """Cut the photons into chunks of ``chunk_s`` s and keep their moments."""
+    t = np.asarray(ps.t, float)
+    if t.size == 0:
+        raise XnavError(f"{ps.name}: no photons")
+    if not chunk_s > 0:
+        raise XnavError(f"chunk length {chunk_s} s must be positive")
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    frac = np.asarray(ps.phase, float)[order]
+    frac = frac - np.floor(frac)
+    ids = np.floor((t - t[0]) / chunk_s).astype(np.int64)
+    off = np.concatenate([[0], np.nonzero(np.diff(ids))[0] + 1, [t.size]]).astype(np.int64)
+    tmin, tmax = t[off[:-1]], t[off[1:] - 1]
+    tc = 0.5 * (tmin + tmax)
+    h = np.maximum(0.5 * (tmax - tmin), 1e-3)
+    dt = t - np.repeat(tc, np.diff(off))
+    w = np.ones(t.size) if weights is None else np.asarray(weights, float)[order]
+    m = stat.harmonics
+    mom = _chunk_moments(frac, dt, w, off, m, 2)
+    ext = _chunk_moments(frac, dt, w, off, 2 * m, 0)[:, 0, :]
+    nodes = np.stack([tc - h, tc, tc + h], axis=1)
+    flat = nodes.ravel()
+    u = np.asarray(ps.u(flat), float).reshape(-1, 3)
+    f = np.asarray(ps.frequency(flat), float).reshape(-1)
+    fu = (f[:, None] * u).reshape(-1, 3, 3)
+    r_ref, _ = ps.reference.interpolate(flat, mjdref=ps.mjdref)
+    tau_ref = np.einsum("ni,ni->n", r_ref, fu.reshape(-1, 3)).reshape(-1, 3)
+    return CompressedSet(ps.name, ps.group or ps.name, int(ps.mjdref), tc, h, nodes, fu,
+                         tau_ref, mom, ext, float(w.sum()), order, off, frac, dt,
+                         None if ps.direction is None else np.asarray(ps.direction, float))
+
+
+# --------------------------------------------------------------------------- prior
+@dataclass
+class Prior:
+    """A Gaussian prior on the GCRS state at t0 (m, m/s): mean (6,), covariance (6, 6)."""
+
+    state: np.ndarray
+    covariance: np.ndarray
+
+    def __post_init__(self):
+        self.state = np.asarray(self.state, float).reshape(6)
+        self.covariance = np.asarray(self.covariance, float).reshape(6, 6)
+        if np.any(~np.isfinite(self.covariance)) or np.any(np.diag(self.covariance) <= 0):
+            raise XnavError("prior covariance: variances must be positive and finite")
+        s = np.sqrt(np.diag(self.covariance))
+        self._s = s
+        self._inv_n = np.linalg.inv(self.covariance / np.outer(s, s))
+
+    def terms(self, theta):
+        """(log prior, gradient, Hessian) in the elements."""
+        from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
+
+        el = Elements.from_array(theta)
+        r, v = elements_to_state(el)
+        J = jacobian_elements_to_state(el)
+        d = (np.concatenate([r, v]) - self.state) / self._s
+        Js = J / self._s[:, None]
+        Ad = self._inv_n @ d
+        return -0.5 * float(d @ Ad), -Js.T @ Ad, -Js.T @ self._inv_n @ Js
+
+    def information(self, theta) -> np.ndarray:
+        return -self.terms(theta)[2]
+
+
+# --------------------------------------------------------------------------- evaluation
+@dataclass
+class Evaluation:
+    """Objective L = sum_groups S/2 (+ log prior) and its derivatives at theta."""
+
+    theta: np.ndarray
+    value: float
+    grad: np.ndarray
+    hess: np.ndarray
+    statistic: dict               # group -> S
+    group_hess: dict              # group -> Hessian of S/2
+    group_sums: dict              # group -> (C (M,), N)
+    chunk_a: dict                 # set -> a_j
+    max_expansion: float          # max over chunks of 2 pi m (|b| h + |c| h^2 / 2)
+
+
+class JointProblem:
+    """Photon sets + orbit model + statistic (+ prior): evaluate L(theta) and derivatives."""
+
+    def __init__(self, sets, stat: JointStatistic, mjdref: int, epoch: float, *,
+                 force=None, prior: Prior | None = None, step: float = crlb.GRID_STEP_S):
+        from xnav.orbit.propagator import ForceModel
+
+        self.sets = list(sets)
+        if not self.sets:
+            raise XnavError("the joint fit needs at least one photon set")
+        self.stat = stat
+        self.mjdref = int(mjdref)
+        self.epoch = float(epoch)
+        self.force = ForceModel() if force is None else force
+        self.prior = prior
+        self.step = float(step)
+        lo = min(float(s.nodes.min()) for s in self.sets)
+        hi = max(float(s.nodes.max()) for s in self.sets)
+        self.span = (lo, hi)
+        self.w = stat.weights
+        self.tau = TWO_PI * np.arange(1, self.w.size + 1)
+        self.nprop = 0
+
+    # ------------------------------------------------------------------ orbit
+    def orbit(self, theta) -> crlb.OrbitPartials:
+        self.nprop += 1
+        return crlb.orbit_partials(theta, self.mjdref, self.epoch, self.span[0], self.span[1],
+                                   force=self.force, step=self.step)
+
+    def node_terms(self, part: crlb.OrbitPartials):
+        """Per set: (a, b, c) (J,) each and their theta-derivatives D (J, 3, 6)."""
+        out = []
+        for s in self.sets:
+            r, dr = part.sample(s.nodes.ravel())
+            r = r.reshape(-1, 3, 3)
+            dr = dr.reshape(-1, 3, 3, 6)
+            phi = np.einsum("jki,jki->jk", r, s.fu) - s.tau_ref
+            dphi = np.einsum("jkip,jki->jkp", dr, s.fu)
+            out.append((_abc(phi, s.h), _abc(dphi, s.h[:, None])))
+        return out
+
+    # ------------------------------------------------------------------ statistic
+    def evaluate(self, theta, part=None, nodes=None, sets=None) -> Evaluation:
+        theta = np.asarray(theta, float)
+        if nodes is None:
+            part = self.orbit(theta) if part is None else part
+            nodes = self.node_terms(part)
+        sets = self.sets if sets is None else sets
+        w, tau = self.w, self.tau
+        groups: dict = {}
+        chunk_a = {}
+        max_exp = 0.0
+        for s, ((a, b, c), (Da, Db, Dc)) in zip(sets, nodes):
+            E = np.exp(1j * np.outer(a, tau))                       # (J, M)
+            S0, S1, S2 = s.moments[:, 0], s.moments[:, 1], s.moments[:, 2]
+            itb = 1j * tau[None, :] * b[:, None]
+            A = E * (S0 + itb * S1 + (0.5j * tau[None, :] * c[:, None]
+                                      - 0.5 * (tau[None, :] * b[:, None]) ** 2) * S2)
+            dA_da = 1j * tau[None, :] * A
+            dA_db = E * (1j * tau[None, :] * S1 - tau[None, :] ** 2 * b[:, None] * S2)
+            dA_dc = E * (0.5j * tau[None, :] * S2)
+            dAbb = -(tau[None, :] ** 2) * E * S2
+            C = A.sum(axis=0)
+            dC = dA_da.T @ Da + dA_db.T @ Db + dA_dc.T @ Dc           # (M, 6)
+            g = groups.setdefault(s.group, {"C": 0, "dC": 0, "N": 0.0, "parts": []})
+            g["C"] = g["C"] + C
+            g["dC"] = g["dC"] + dC
+            g["N"] += s.total
+            g["parts"].append((A, dA_db, dA_dc, dAbb, Da, Db, Dc))
+            chunk_a[s.name] = a
+            ex = float(np.max(np.abs(b) * s.h + 0.5 * np.abs(c) * s.h ** 2)) * tau[-1]
+            max_exp = max(max_exp, ex)
+        value = 0.0
+        grad = np.zeros(6)
+        hess = np.zeros((6, 6))
+        stat_val, group_hess, sums = {}, {}, {}
+        for name, g in groups.items():
+            C, dC, N = g["C"], g["dC"], g["N"]
+            S = 2.0 / N * float(np.sum(w * np.abs(C) ** 2))
+            gr = 2.0 / N * np.real((np.conj(C) * w) @ dC)
+            wc = w * np.conj(C)                                      # (M,)
+            H = 2.0 / N * np.real((np.conj(dC) * w[:, None]).T @ dC)
+            for A, dA_db, dA_dc, dAbb, Da, Db, Dc in g["parts"]:
+                waa = np.real((-(self.tau ** 2) * wc)[None, :] * A).sum(axis=1)
+                wab = np.real((1j * self.tau * wc)[None, :] * dA_db).sum(axis=1)
+                wac = np.real((1j * self.tau * wc)[None, :] * dA_dc).sum(axis=1)
+                wbb = np.real(wc[None, :] * dAbb).sum(axis=1)
+                H2 = (np.einsum("j,jp,jq->pq", waa, Da, Da)
+                      + np.einsum("j,jp,jq->pq", wab, Da, Db)
+                      + np.einsum("j,jp,jq->pq", wab, Db, Da)
+                      + np.einsum("j,jp,jq->pq", wac, Da, Dc)
+                      + np.einsum("j,jp,jq->pq", wac, Dc, Da)
+                      + np.einsum("j,jp,jq->pq", wbb, Db, Db))
+                H = H + 2.0 / N * H2
+            value += 0.5 * S
+            grad += gr
+            hess += H
+            stat_val[name], group_hess[name], sums[name] = S, H, (C, N)
+        if self.prior is not None:
+            lp, gp, hp = self.prior.terms(theta)
+            value += lp
+            grad += gp
+            hess += hp
+        return Evaluation(theta, value, grad, hess, stat_val, group_hess, sums, chunk_a,
+                          max_exp)
+
+    # ------------------------------------------------------------------ kappa
+    def kappa(self, ev: Evaluation) -> dict:
+        """Per group: the sandwich factor kappa (module docstring) at ``ev``."""
+        w, tau = self.w, self.tau
+        m = w.size
+        out = {}
+        by_group: dict = {}
+        for s in self.sets:
+            a = ev.chunk_a[s.name]
+            tau2 = TWO_PI * np.arange(1, 2 * m + 1)
+            C2 = (np.exp(1j * np.outer(a, tau2)) * s.moments0_ext).sum(axis=0)
+            g = by_group.setdefault(s.group, [0, 0.0])
+            g[0] = g[0] + C2
+            g[1] += s.total
+        for name, (C2, N) in by_group.items():
+            alpha = C2[:m] / N
+            beta = 1j * tau * np.conj(alpha) * w
+            q1 = float(np.sum(w * tau ** 2 * np.abs(alpha) ** 2))
+            if q1 <= 0:
+                out[name] = 1.0
+                continue
+
+            def csum(k):
+                k = np.asarray(k)
+                res = np.where(k == 0, N + 0j, 0j)
+                pos = k > 0
+                res = np.where(pos, C2[np.clip(k - 1, 0, 2 * m - 1)], res)
+                neg = k < 0
+                res = np.where(neg, np.conj(C2[np.clip(-k - 1, 0, 2 * m - 1)]), res)
+                return res
+
+            mm = np.arange(1, m + 1)
+            kp = mm[:, None] + mm[None, :]
+            km = mm[:, None] - mm[None, :]
+            tot = 0.5 * np.real(np.outer(beta, beta) * csum(kp)
+                                + np.outer(beta, np.conj(beta)) * csum(km)).sum()
+            out[name] = float(2.0 * (tot / N) / q1)
+        return out
+
+
+def _abc(phi, h):
+    """Quadratic through three equally spaced nodes: a, b, c of a + b dt + c dt^2 / 2."""
+    a = phi[:, 1]
+    b = (phi[:, 2] - phi[:, 0]) / (2.0 * h)
+    c = (phi[:, 2] - 2.0 * phi[:, 1] + phi[:, 0]) / (h * h)
+    return a, b, c
+
+
+# --------------------------------------------------------------------------- result
+@dataclass
+class JointResult:
+    """What the fit did (in the manner of scipy's OptimizeResult) and the covariances.
+
+    ``covariance``: the sandwich (robust) covariance of the elements; ``covariance_curvature``
+    the inverse curvature of the log-likelihood S/2 (+ prior); ``state_covariance`` the
+    sandwich mapped to the GCRS state at t0 (m, m/s) by the element Jacobian.
+    """
+
+    x: np.ndarray
+    success: bool
+    status: int
+    message: str
+    nit: int
+    nfev: int
+    value: float
+    statistic: dict
+    grad: np.ndarray
+    covariance: np.ndarray
+    covariance_curvature: np.ndarray
+    kappa: dict
+    state: np.ndarray
+    state_covariance: np.ndarray
+    history: list
+    max_expansion: float
+    evaluation: Evaluation = field(repr=False, default=None)
+    orbit: crlb.OrbitPartials = field(repr=False, default=None)
+
+    @property
+    def sigma(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.covariance))
+
+    def weak_axis(self, directions=(), names=()) -> dict:
+        return crlb._weak_axis(self.state_covariance, list(directions), list(names))
+
+    def as_dict(self, directions=(), names=()) -> dict:
+        pos = self.state_covariance[:3, :3]
+        vel = self.state_covariance[3:, 3:]
+        return {
+            "success": bool(self.success), "status": int(self.status), "message": self.message,
+            "nit": int(self.nit), "nfev": int(self.nfev),
+            "elements": dict(zip(crlb.ELEMENT_NAMES, self.x.tolist())),
+            "element_sigma": dict(zip(crlb.ELEMENT_NAMES, self.sigma.tolist())),
+            "element_covariance": self.covariance.tolist(),
+            "element_covariance_curvature": self.covariance_curvature.tolist(),
+            "kappa": self.kappa, "statistic": self.statistic,
+            "state_t0": {"r_m": self.state[:3].tolist(), "v_m_s": self.state[3:].tolist(),
+                         "covariance": self.state_covariance.tolist(),
+                         "position_axes": crlb.axes_report(pos, list(directions), list(names), "m"),
+                         "velocity_axes": crlb.axes_report(vel, list(directions), list(names), "m_s"),
+                         "weak_axis": self.weak_axis(directions, names)},
+            "max_expansion_cycles": self.max_expansion,
+        }
+
+
+def _valid(theta) -> bool:
+    a, e, i = theta[0], theta[1], theta[2]
+    return bool(np.all(np.isfinite(theta)) and a > 6.4e6 and 0.0 <= e < 1.0 and 0 < i < math.pi)
+
+
+def _solve_pd(F, g, lam):
+    """(F + lam diag|F|) d = g in unit-diagonal scaling; negative curvature made positive."""
+    d = np.sqrt(np.abs(np.diag(F)))
+    d[d == 0] = 1.0
+    Fs = F / np.outer(d, d)
+    w, V = np.linalg.eigh(0.5 * (Fs + Fs.T))
+    w = np.abs(w)
+    w = np.maximum(w, 1e-14 * w.max())
+    gs = g / d
+    step = V @ ((V.T @ gs) / (w + lam))
+    return step / d
+
+
+def joint_fit(problem: JointProblem, theta0, *, max_iter: int = MAX_ITER,
+              tol_sigma: float = STEP_TOL_SIGMA, lam0: float = 1e-3) -> JointResult:
+    """Levenberg-Marquardt ascent of L = S/2 (+ log prior) from ``theta0``.
+
+    Converged when an accepted Newton step is shorter than ``tol_sigma`` sigma in the
+    metric of the curvature (``sqrt(d^T F d) < tol_sigma``, F = -Hessian of L).
+    A fit that stops for another reason returns ``success=False`` and says why.
+    """
+    theta = np.asarray(theta0, float).copy()
+    if not _valid(theta):
+        raise XnavError(f"starting elements {theta.tolist()} are not a valid orbit")
+    part = problem.orbit(theta)
+    ev = problem.evaluate(theta, part)
+    nfev = 1
+    lam = lam0
+    status, message = 1, f"not converged in {max_iter} iterations"
+    history = [{"value": ev.value, "lambda": lam, "step_sigma": None}]
+    nit = 0
+    for nit in range(1, max_iter + 1):
+        F = -ev.hess
+        accepted = False
+        for _ in range(12):
+            step = _solve_pd(F, ev.grad, lam)
+            trial = theta + step
+            if not _valid(trial):
+                lam *= 10.0
+                continue
+            p_t = problem.orbit(trial)
+            ev_t = problem.evaluate(trial, p_t)
+            nfev += 1
+            if ev_t.value >= ev.value - 1e-12 * abs(ev.value):
+                accepted = True
+                break
+            lam *= 10.0
+        if not accepted:
+            status, message = 2, ("no ascent direction found (damping exhausted): the start "
+                                  "may be outside the statistic's peak")
+            break
+        metric = float(step @ F @ step)
+        size = math.sqrt(abs(metric))
+        theta, part, ev = trial, p_t, ev_t
+        history.append({"value": ev.value, "lambda": lam, "step_sigma": size})
+        lam = max(lam / 10.0, 1e-9)
+        if size < tol_sigma:
+            status, message = 0, f"converged: last step {size:.2g} sigma < {tol_sigma:g}"
+            break
+    F = -ev.hess
+    w_eig = np.linalg.eigvalsh(F / np.sqrt(np.outer(np.abs(np.diag(F)), np.abs(np.diag(F)))))
+    if status == 0 and w_eig.min() <= 0:
+        status, message = 3, ("stopped at a point where the statistic is not a maximum "
+                              "along every direction (flat weak axis): add a prior or a pulsar")
+    cov_curv, cov, kap = covariances(problem, ev)
+    from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
+
+    el = Elements.from_array(theta)
+    r, v = elements_to_state(el)
+    J = jacobian_elements_to_state(el)
+    return JointResult(theta, status == 0, status, message, nit, nfev, ev.value, ev.statistic,
+                       ev.grad, cov, cov_curv, kap, np.concatenate([r, v]), J @ cov @ J.T,
+                       history, ev.max_expansion, ev, part)
+
+
+def covariances(problem: JointProblem, ev: Evaluation):
+    """(curvature covariance, sandwich covariance, kappa per group) at ``ev``."""
+    F = -ev.hess
+    kap = problem.kappa(ev)
+    V = np.zeros((6, 6))
+    for name, Hg in ev.group_hess.items():
+        V += kap[name] * (-Hg)
+    if problem.prior is not None:
+        V += problem.prior.information(ev.theta)
+    Finv = _inverse(F)
+    return Finv, Finv @ V @ Finv, kap
+
+
+def _inverse(F):
+    d = np.sqrt(np.abs(np.diag(F)))
+    d[d == 0] = 1.0
+    return np.linalg.inv(F / np.outer(d, d)) / np.outer(d, d)

@@ -1,0 +1,116 @@
+"""Joint fit: analytic derivatives against finite differences, convergence, priors,
+non-convergence reported as such, the chi-square option."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from xnav.errors import XnavError
+from xnav.joint import crlb, estimate as est, synthetic as syn
+from xnav.orbit.propagator import ForceModel
+from xnav.simulate.templates import get_template
+
+MJDREF = 58000
+EPOCH = 20000.0
+T_LO = EPOCH - 3 * 3600.0
+FORCE = ForceModel(gravity_degree=4)
+OFFSET = np.array([150.0, 2e-5, 2e-5, -2e-5, 1e-4, -1e-4])  # ~150 m .. 700 m at t0
+
+
+def sources(rate=100.0):
+    tmpl = get_template("b1821-24")
+    gti = np.array([[T_LO, T_LO + 3000.0], [T_LO + 5800.0, T_LO + 8800.0]])
+    return [syn.Source("A", syn.unit_vector(*syn.CRAB_RADEC_DEG), 300.0, rate, rate, tmpl, gti),
+            syn.Source("B", syn.unit_vector(*syn.B1821_RADEC_DEG), 327.4, rate, rate, tmpl, gti)]
+
+
+@pytest.fixture(scope="module")
+def world():
+    truth = syn.PAPER_ELEMENTS
+    ref = truth + OFFSET
+    p_true = crlb.orbit_partials(truth, MJDREF, EPOCH, T_LO - 60, EPOCH + 60, FORCE)
+    p_ref = crlb.orbit_partials(ref, MJDREF, EPOCH, T_LO - 60, EPOCH + 60, FORCE)
+    rng = np.random.default_rng(11)
+    sets = [syn.draw_photons(s, p_true, p_ref, MJDREF, rng)[0] for s in sources()]
+    return truth, ref, sets
+
+
+def problem(sets, stat=est.JointStatistic("z2", n_harmonics=8), prior=None):
+    cs = [est.compress(s, stat) for s in sets]
+    return est.JointProblem(cs, stat, MJDREF, EPOCH, force=FORCE, prior=prior)
+
+
+@pytest.mark.parametrize("stat", [est.JointStatistic("z2", n_harmonics=8),
+                                  est.JointStatistic("chi2", n_bins=16)])
+def test_gradient_and_hessian_match_finite_differences(world, stat):
+    _, ref, sets = world
+    prob = problem(sets, stat)
+    ev = prob.evaluate(ref)
+    # steps ~1 m at t0 (1e-7 rad of 7000 km is 0.7 m): central differences have a
+    # relative truncation error ~(step / peak width)^2 ~ 1e-8; the analytic gradient
+    # differs from the exact derivative of the compressed statistic only through the
+    # Hermite interpolation of the STM partials (~5e-8 relative at 60 s nodes).
+    steps = np.array([1.0, 1e-7, 1e-7, 1e-7, 1e-7, 1e-7])
+    fd = np.empty(6)
+    grads = []
+    for k in range(6):
+        e1, e2 = ref.copy(), ref.copy()
+        e1[k] += steps[k]
+        e2[k] -= steps[k]
+        v1, v2 = prob.evaluate(e1), prob.evaluate(e2)
+        fd[k] = (v1.value - v2.value) / (2 * steps[k])
+        grads.append((v1.grad - v2.grad) / (2 * steps[k]))
+    np.testing.assert_allclose(ev.grad, fd, rtol=1e-5)
+    # The Hessian leaves out only d^2 r / d theta^2 times the per-chunk score; compared in
+    # the metric of the curvature itself (unit diagonal), agreement to 1 %.
+    H_fd = np.array(grads).T
+    d = np.sqrt(np.abs(np.diag(ev.hess)))
+    diff = (ev.hess - 0.5 * (H_fd + H_fd.T)) / np.outer(d, d)
+    assert np.max(np.abs(diff)) < 1e-2
+
+
+def test_fit_converges_to_the_truth_within_its_covariance(world):
+    truth, ref, sets = world
+    res = est.joint_fit(problem(sets), ref)
+    assert res.success and res.status == 0, res.message
+    assert 2 <= res.nit < 30
+    err = res.x - truth
+    chi2 = float(err @ np.linalg.solve(res.covariance, err))
+    # chi-square with 6 degrees of freedom: P(> 22.46) = 0.001
+    assert chi2 < 22.46, (chi2, err / res.sigma)
+    # the within-chunk expansion is tiny (its error ~ expansion^3 / 6)
+    assert res.max_expansion < 1e-3
+    # a strong, narrow pulse: S/2 is not exactly a log-likelihood; the sandwich factor
+    # is > 1 (1 would be the weak-signal limit)
+    for k in res.kappa.values():
+        assert 1.0 < k < 3.0
+    rep = res.as_dict([s.direction for s in sets], [s.name for s in sets])
+    assert rep["state_t0"]["weak_axis"]["sigma_m"] > 0
+
+
+def test_non_convergence_is_reported(world):
+    _, ref, sets = world
+    res = est.joint_fit(problem(sets), ref, max_iter=1)
+    assert not res.success and res.status == 1 and "not converged" in res.message
+    with pytest.raises(XnavError):
+        est.joint_fit(problem(sets), np.array([1e6, 0.1, 0.5, 0, 0, 0]))
+
+
+def test_prior_constrains_and_a_weak_prior_falls_back(world):
+    from xnav.orbit.elements import Elements, elements_to_state
+
+    truth, ref, sets = world
+    free = est.joint_fit(problem(sets), ref)
+    r, v = elements_to_state(Elements.from_array(truth))
+    tight = est.Prior(np.concatenate([r, v]), np.diag([1.0] * 3 + [1e-6] * 3))
+    res = est.joint_fit(problem(sets, prior=tight), ref)
+    assert res.success
+    # a 1 m prior at the truth: the estimate sits within a few m of it, and its
+    # position covariance cannot exceed the prior's
+    assert np.linalg.norm(res.state[:3] - r) < 5.0
+    assert np.max(np.linalg.eigvalsh(res.state_covariance[:3, :3])) < 1.0 + 1e-6
+    loose = est.Prior(np.concatenate([r, v]), np.diag([1e12] * 3 + [1e6] * 3))
+    res2 = est.joint_fit(problem(sets, prior=loose), ref)
+    # a prior of 1000 km: the photon-only answer, to a hundredth of its sigma
+    assert np.all(np.abs(res2.x - free.x) < 0.01 * free.sigma)
