@@ -201,3 +201,17 @@ def test_nrlmsise00_batch_and_sanity():
     assert np.all(np.diff(rho) < 0)
     scale_h = (hs[2] - hs[0]) / np.log(rho[0] / rho[2])
     assert 40e3 < scale_h < 100e3
+
+
+def test_occulting_radius_flattened_earth():
+    """Grazing point on the equator -> equatorial radius; over the pole -> polar radius
+    a (1 - f) (21.4 km less): the shadow of the flattened Earth."""
+    from xnav.constants import F_EARTH_WGS84
+    from xnav.orbit.forces.srp import occulting_radius
+
+    pole = np.array([0.0, 0.0, 1.0])
+    s = np.array([AU_M, 0.0, 0.0])
+    eq = occulting_radius(np.array([-7e6, 7e6, 0.0]), s, pole, R_EARTH_EQ_M, F_EARTH_WGS84)
+    po = occulting_radius(np.array([-7e6, 0.0, 7e6]), s, pole, R_EARTH_EQ_M, F_EARTH_WGS84)
+    assert eq == pytest.approx(R_EARTH_EQ_M, abs=1e-6)
+    assert po == pytest.approx(R_EARTH_EQ_M * (1 - F_EARTH_WGS84), abs=1e-6)

@@ -161,7 +161,8 @@ def test_frames_and_ephemerides_differences(ore):
 
 def test_one_day_gravity70_sun_moon_within_1m(ore):
     """1 day, EIGEN-6S 70x70 + Sun + Moon: xnav (RKF7(8), 60 s fixed) and Orekit (DP853,
-    max step 60 s, tight tolerances) agree to <= 1 m (the issue's requirement)."""
+    max step 60 s, tight tolerances) agree to <= 1 m (the issue's requirement; measured
+    3 mm, consistent with the 0.7 mas EOP difference and DE421 vs DE440)."""
     r0, v0 = leo_state()
     t_out = np.arange(3600.0, 86400.0 + 1, 3600.0)
     ro = orekit_propagate(ore, r0, v0, t_out)
@@ -180,10 +181,11 @@ def test_one_day_gravity70_sun_moon_within_1m(ore):
 
 def test_one_day_drag_hp_and_srp(ore):
     """Harris-Priester drag + SRP (A/m 0.02 m^2/kg at 450 km): both sides implement the
-    same model (M&G's table, n = 4, the same height approximation; conical shadow with
-    the equatorial radius). Measured ~0.3 m at 12 h for an effect of kilometres; held to
-    2 m over the day (the residual grows with the along-track drift that small differences
-    in the shadow boundary and the atmosphere's rotation vector leave)."""
+    same model (M&G's table, n = 4, the same height approximation; conical shadow by the
+    flattened Earth). Measured 0.10 m after a day for a drag + SRP effect of 26 km (drag
+    alone: 3 mm; with a spherical-Earth shadow the SRP part was off by 1 m). Held to
+    0.3 m: the rest is the 60 s fixed step across the ~8 s penumbrae (Orekit stops its
+    integrator at the eclipse boundaries), a few cm per 6 h (see test_propagator)."""
     r0, v0 = leo_state(450e3)
     t_out = np.arange(3600.0, 86400.0 + 1, 3600.0)
     ro = orekit_propagate(ore, r0, v0, t_out, drag="harris-priester", srp=True)
@@ -196,7 +198,7 @@ def test_one_day_drag_hp_and_srp(ore):
     print("HP drag + SRP: xnav - Orekit max %.3f m, effect (m):" % err.max(),
           np.round(effect[-1], 1))
     assert effect[-1] > 1000.0
-    assert err.max() <= 2.0
+    assert err.max() <= 0.3
 
 
 @pytest.mark.slow
@@ -204,9 +206,9 @@ def test_one_day_nrlmsise00_and_srp(ore):
     """NRLMSISE-00 drag + SRP: pymsis (Fortran MSIS-00) vs Orekit's Java port, each
     reading the same CSSI file. The implementations differ in details of the inputs
     (which day's flux, Ap averaging), and xnav carries MSIS through the batched
-    MSIS/Harris-Priester ratio: measured 4.7 m after a day for a drag + SRP effect of
-    6.5 km (0.07%). Held to 10 m (0.15% of the effect: a 1% density mismatch would
-    already give ~60 m)."""
+    MSIS/Harris-Priester ratio: measured 1.1 m after a day for a drag + SRP effect of
+    6.5 km (0.02%). Held to 5 m (0.08% of the effect: a 1% density mismatch alone
+    would give ~60 m)."""
     r0, v0 = leo_state(450e3)
     t_out = np.arange(3600.0, 86400.0 + 1, 3600.0)
     ro = orekit_propagate(ore, r0, v0, t_out, drag="nrlmsise00", srp=True)
@@ -219,4 +221,4 @@ def test_one_day_nrlmsise00_and_srp(ore):
     print("MSIS drag + SRP: xnav - Orekit max %.3f m, effect (m):" % err.max(),
           np.round(effect[-1], 1))
     assert effect[-1] > 1000.0
-    assert err.max() <= 10.0
+    assert err.max() <= 5.0

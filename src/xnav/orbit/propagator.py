@@ -59,7 +59,7 @@ from xnav.errors import XnavError
 from xnav.orbit.forces.drag import (HARRIS_PRIESTER_TABLE, accel_drag,
                                     harris_priester_and_slope)
 from xnav.orbit.forces.gravity import accel_and_gradient_itrs_prepared, accel_itrs_prepared
-from xnav.orbit.forces.srp import accel_srp
+from xnav.orbit.forces.srp import accel_srp, occulting_radius
 from xnav.orbit.forces.third_body import accel_point_mass, gradient_point_mass
 from xnav.orbit.integrators import A as RK_A
 from xnav.orbit.integrators import B8 as RK_B8
@@ -267,7 +267,9 @@ def _accel(r, v, R, sun, moon, omega, fac, K, KG, hp_table, P, FL, want_grad):
             if P[_P_CDAM] > 0:
                 dcd[:] = ad / P[_P_CDAM]
     if FL[_F_SRP]:
-        asr = accel_srp(r, sun, P[_P_CRAM], P[_P_P1AU], P[_P_RSUN], P[_P_ROCC])
+        on = np.sqrt(omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2)
+        rocc = occulting_radius(r, sun, omega / on, P[_P_AEQ], P[_P_FLAT])
+        asr = accel_srp(r, sun, P[_P_CRAM], P[_P_P1AU], P[_P_RSUN], rocc)
         a += asr
         if want_grad and P[_P_CRAM] > 0:
             dcr[:] = asr / P[_P_CRAM]
