@@ -1,13 +1,23 @@
-"""``xnav demo`` (first version): fold the real RXTE PSR B1509-58 data and print the result.
+"""``xnav demo``: the whole navigation chain on an embedded default, printed against the truth.
 
-Runs the whole photon timing chain (event and orbit readers, barycentric correction,
+Default: simulate (``xnav.simulate``) an Insight-HXMT LE observation of the Crab on the
+paper's orbit (the last 12 hours before the paper's epoch 2017-09-05T07:59 UTC), start
+from a prior off by known amounts inside the grid, navigate with the SEPO scans and the
+fast engine, and print the paper's Table 4 layout against the truth. To finish in about
+two minutes on two cores it uses a shorter span (12 h instead of 5 days), the paper's
+grid ranges with twice its steps, 4 bootstrap replicates and at most 2 Gauss-Seidel
+passes (all stated on screen). ``--full`` runs the paper's 5 days, grid and 10
+replicates (tens of minutes).
+
+``--rxte`` runs the first version of the demo: it folds the real RXTE PSR B1509-58 data
+with the photon timing chain (event and orbit readers, barycentric correction,
+par-file phase, folding statistics). The RXTE files are looked for in ``shared/data/rxte_b1509`` beside the repository. The folder is looked for, in order, in (event and orbit readers, barycentric correction,
 par-file phase, folding statistics) on the RXTE PCA observation kept in
 ``shared/data/rxte_b1509`` beside the repository. The folder is looked for, in order, in
 ``$XNAV_SHARED_DATA`` (the ``data`` folder itself or the ``shared`` folder above it),
 ``./shared/data`` and ``../shared/data`` relative to the current directory, and
 ``../shared/data`` relative to the repository (or installed package). Without it the
-command says what it needs and exits with status 2. It will be replaced by a
-navigation demo once the navigator exists.
+command says what it needs and exits with status 2.
 """
 
 from __future__ import annotations
@@ -62,11 +72,8 @@ def find_data(env=None, cwd=None, folders=None) -> dict[str, Path]:
         f"'{FOLDER}'); looked in: {', '.join(str(p) for p in tried)}")
 
 
-@command("demo")
-def main(argv=None):
-    p = parser("demo", "Fold the real RXTE PSR B1509-58 data (first version of the demo).")
-    p.add_argument("--nbins", type=int, default=20, help="profile bins (default 20)")
-    args = p.parse_args(argv)
+def rxte_fold(args):
+    """The first demo: fold the real RXTE PSR B1509-58 data and print the statistics."""
     from xnav.cli.fold import fold_statistics
     from xnav.cli.phase import timing_chain
 
@@ -92,6 +99,112 @@ def main(argv=None):
           f"{max(prof) / max(min(prof), 1.0):.2f}")
     print("             " + " ".join(str(int(x)) for x in prof))
     return 0
+
+
+DEFAULT_OFFSET = "40,0,0.05,0,0,0.2"
+PAPER_EPOCH = "2017-09-05T07:59:00"
+
+
+def navigation_demo(args) -> int:
+    import math
+    import tempfile
+    import time
+
+    import numpy as np
+
+    from xnav.report.sepo_table import table
+    from xnav.sepo.config import config_from_tables
+    from xnav.sepo.pipeline import prepare
+    from xnav.sepo.result import build_result
+    from xnav.simulate.scenario import Scenario, run_scenario
+    from xnav.simulate import instruments as instr_mod
+
+    try:
+        off = [float(x) for x in args.offset.split(",")]
+        assert len(off) == 6
+    except (ValueError, AssertionError):
+        raise XnavError(f"--offset {args.offset!r}: give six numbers a_m,e,i_deg,raan_deg,"
+                        "argp_deg,M_deg") from None
+    full = args.full
+    start = "2017-08-31T10:00:00" if full else (args.start or "2017-09-04T20:00:00")
+    elements = (6922.8781, 0.00181017, 42.9715, 207.0229, 116.9049, 22.5215)
+    grid_steps = 1.0 if full else 2.0
+    boot = 10 if full else 4
+    iters = (4 if full else 2) if args.passes is None else args.passes
+    print(f"xnav demo: Insight-HXMT LE, Crab, {start} to {PAPER_EPOCH} UTC on the paper's "
+          f"orbit ({'the paper' + chr(39) + 's 5 days' if full else 'a 12 h span, not the paper' + chr(39) + 's 5 days: --full for those'})")
+    print(f"  grid: the paper's Table 3 ranges, steps x{grid_steps:g}; {boot} bootstrap "
+          f"replicates; " + (f"at most {iters} Gauss-Seidel passes" if iters else
+                                  "one pass at the prior (the paper's method)") + "; chi2 with 50 bins; seed {args.seed}")
+    print(f"  prior = truth + (a {off[0]:g} m, e {off[1]:g}, i {off[2]:g} deg, raan {off[3]:g} deg, "
+          f"argp {off[4]:g} deg, M {off[5]:g} deg)")
+    t_all = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="xnav-demo-") as tmp:
+        scn = Scenario(instruments=[instr_mod.get_instrument("LE")], start=start,
+                       end="2017-09-05T08:00:00", epoch=PAPER_EPOCH, elements_km_deg=elements,
+                       seed=args.seed)
+        t = time.perf_counter()
+        summary = run_scenario(scn, tmp, progress=False)
+        print(f"  simulated in {time.perf_counter() - t:.0f} s")
+        prior = dict(a_km=elements[0] + off[0] / 1e3, e=elements[1] + off[1],
+                     i_deg=elements[2] + off[2], raan_deg=elements[3] + off[3],
+                     argp_deg=elements[4] + off[4], M_deg=elements[5] + off[5])
+        lo = {"a_m": (-200, 200, 20), "e": (-0.0018, 0.0182, 0.001), "i_deg": (-0.5, 0.5, 0.05),
+              "raan_deg": (-1, 1, 0.1), "argp_deg": (-1, 1, 0.1), "M_deg": (-1, 1, 0.1)}
+        grid = {k: [v[0], v[1], v[2] * grid_steps] for k, v in lo.items()}
+        cfg = config_from_tables({
+            "inputs": {"events": [str(Path(tmp) / "le_evt.fits")], "par": str(Path(tmp) / "pulsar.par")},
+            "prior": {"epoch": PAPER_EPOCH, **prior}, "grid": grid,
+            "navigation": {"bootstrap": boot, "max_iterations": iters, "seed": args.seed}},
+            "demo")
+        prep = prepare(cfg)
+        print(f"  {prep.times[0].size} LE events; navigating ...")
+        t = time.perf_counter()
+        from xnav.cli.navigate import progress_bar
+
+        bar, update = progress_bar(not args.no_progress, "SEPO candidates")
+        try:
+            outcome = prep.run(progress=update)
+        finally:
+            if bar is not None:
+                bar.close()
+        tr = summary.get("true_elements", {}) if isinstance(summary, dict) else {}
+        truth = np.array([tr.get("a_m", elements[0] * 1e3), tr.get("e", elements[1]),
+                          tr.get("i_rad", math.radians(elements[2])),
+                          tr.get("raan_rad", math.radians(elements[3])),
+                          tr.get("argp_rad", math.radians(elements[4])),
+                          tr.get("M_rad", math.radians(elements[5]))])
+        result = build_result(outcome, settings=cfg.settings(), hashes=prep.hashes,
+                              mjdref=prep.mjdref, t0=prep.t0, truth=truth)
+        print(f"  navigated in {time.perf_counter() - t:.0f} s (total {time.perf_counter() - t_all:.0f} s); "
+              f"engine: {outcome.engine_info}")
+        print()
+        print(table(result, against="truth"))
+        print("  paper (LE, 5 days) 3-sigma errors: a 11.75 m, e 1.03e-3, i 0.02, raan 0.06, "
+              "argp 0.09, M 0.09 deg")
+        print("  bootstrap spread of the fitted optima (1 sigma): " + ", ".join(
+            f"{k} {v:.3g}" for k, v in result.get("combined_bootstrap_sigma", {}).items()))
+    return 0
+
+
+@command("demo")
+def main(argv=None):
+    p = parser("demo", "simulate an Insight-HXMT LE Crab observation and navigate it (SEPO)")
+    p.add_argument("--full", action="store_true", help="the paper's 5 days, grid and 10 replicates")
+    p.add_argument("--offset", default=DEFAULT_OFFSET, metavar="a_m,e,i,raan,argp,M",
+                   help=f"prior minus truth (m, -, deg x4; default {DEFAULT_OFFSET})")
+    p.add_argument("--start", help="start of the simulated span (UTC; default 12 h before the epoch)")
+    p.add_argument("--passes", type=int, metavar="N",
+                   help="Gauss-Seidel passes (0: the paper's single pass at the prior)")
+    p.add_argument("--seed", type=int, default=1, help="simulation and bootstrap seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--rxte", action="store_true",
+                   help="instead: fold the real RXTE PSR B1509-58 data (the first demo)")
+    p.add_argument("--nbins", type=int, default=20, help="profile bins for --rxte (default 20)")
+    args = p.parse_args(argv)
+    if args.rxte:
+        return rxte_fold(args)
+    return navigation_demo(args)
 
 
 if __name__ == "__main__":  # pragma: no cover

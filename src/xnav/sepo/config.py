@@ -190,8 +190,9 @@ def config_from_tables(data: dict, source: str, base: Path = Path(".")) -> Navig
     cfg.tolerance = _number(nav.get("tolerance", 1e-6), f"{source} [navigation] tolerance")
     if cfg.bootstrap < 2:
         raise XnavError(f"{source} [navigation] bootstrap = {cfg.bootstrap}: need >= 2 replicates for an error")
-    if cfg.max_iterations < 1:
-        raise XnavError(f"{source} [navigation] max_iterations must be >= 1")
+    if cfg.max_iterations < 0:
+        raise XnavError(f"{source} [navigation] max_iterations must be >= 0 (0: one pass at "
+                        "the prior, the paper's method)")
     if not (cfg.step_s > 0):
         raise XnavError(f"{source} [propagation] step_s must be > 0")
     return cfg
