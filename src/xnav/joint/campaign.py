@@ -1,0 +1,317 @@
+"""Monte-Carlo campaigns: simulate and navigate many independent observations, on Dask.
+
+One *seed* is one observation: :func:`navigate_seed` runs the simulator on the scenario
+with that seed (:func:`xnav.simulate.scenario.run_scenario`, the full chain: propagated
+truth, ephemeris, screening, photons, FITS files), draws a prior state from
+``N(truth, C_prior)`` with a seed of its own, phases the photons once with the prior
+orbit (:func:`xnav.timing.barycentric.spacecraft_to_tdb`, the pulsar model), and runs the
+joint fit (:mod:`xnav.joint.estimate`) with the prior as a Gaussian term. The prior is a
+proper random prior (its centre is a draw about the truth), so the estimate's error
+against its own covariance is a fair coverage test.
+
+:func:`run_campaign` submits the seeds to a ``dask.distributed`` cluster (a
+``LocalCluster`` of processes by default, or the scheduler at an address), writes one
+JSON per finished seed into the output folder, atomically, and skips seeds whose JSON
+is already there: a campaign killed half-way resumes where it stopped.
+:func:`summarise` aggregates: bias, scatter, and the coverage of the 1, 2 and 3 sigma
+ellipsoids (the fraction of seeds whose chi-square of the state error against the
+quoted state covariance is below the chi-square quantile of 68.27, 95.45 and 99.73 %,
+for 6 degrees of freedom (state) and 3 (position)).
+
+The paper's one-at-a-time recipe belongs to the SEPO navigator (:mod:`xnav.sepo`); it
+is not run here (see the report of issue 6): the summary has a slot for it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from xnav.errors import XnavError
+
+COVERAGE_LEVELS = (1, 2, 3)
+RESULT_PATTERN = "seed_{:05d}.json"
+
+
+def coverage_quantiles(dof: int) -> dict:
+    from scipy.special import erf
+    from scipy.stats import chi2
+
+    return {k: float(chi2.ppf(erf(k / math.sqrt(2.0)), dof)) for k in COVERAGE_LEVELS}
+
+
+def default_settings() -> dict:
+    return {"prior_position_m": 1000.0, "prior_velocity_m_s": 1.0, "statistic": "z2",
+            "n_harmonics": 8, "n_bins": 50, "chunk_s": 10.0, "max_iter": 50,
+            "gravity_degree": None}
+
+
+# ------------------------------------------------------------------ one seed
+def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: dict) -> dict:
+    """Simulate the scenario with ``seed``, navigate, write ``seed_NNNNN.json``; return it."""
+    from xnav.cli.common import atomic_output
+    from xnav.io.events import read_events
+    from xnav.io.par import read_par
+    from xnav.joint import crlb, estimate as est
+    from xnav.orbit.elements import Elements, elements_to_state, state_to_elements
+    from xnav.orbit.integrators import hermite_quintic
+    from xnav.orbit.propagator import ForceModel
+    from xnav.simulate.scenario import run_scenario, scenario_from_tables
+    from xnav.solar_system import Ephemeris
+    from xnav.time import tt_to_tdb
+    from xnav.timing.barycentric import spacecraft_to_tdb
+    from xnav.trajectory import Trajectory
+
+    clock = _time.perf_counter()
+    scn = scenario_from_tables(tables, source)
+    scn.seed = int(seed)
+    scn.threads = 1
+    mjdref, t0, t1, te = scn.times()
+    truth_el = Elements.from_km_deg(*scn.elements_km_deg)
+    r_t, v_t = elements_to_state(truth_el)
+    truth_state = np.concatenate([r_t, v_t])
+    sp, sv = float(settings["prior_position_m"]), float(settings["prior_velocity_m_s"])
+    c_prior = np.diag([sp ** 2] * 3 + [sv ** 2] * 3)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x9E1]))
+    prior_state = truth_state + rng.normal(0.0, 1.0, 6) * np.sqrt(np.diag(c_prior))
+    prior_el = state_to_elements(prior_state[:3], prior_state[3:]).as_array()
+    fm = dict(scn.force_model)
+    if settings.get("gravity_degree") is not None:
+        fm.update(gravity_degree=int(settings["gravity_degree"]), gravity_order=None)
+    force = ForceModel(**fm)
+    eph = Ephemeris()
+    with tempfile.TemporaryDirectory() as tmp:
+        truth = run_scenario(scn, tmp, progress=False)
+        model = read_par(Path(tmp) / "pulsar.par")
+        ref = crlb.orbit_partials(prior_el, mjdref, te, t0 - 120.0, t1 + 120.0, force=force)
+        ts = np.arange(ref.t[0], ref.t[-1], 10.0)
+        r10, v10 = hermite_quintic(ref.t, ref.r, ref.v, ref.acceleration, ts)
+        ref_traj = Trajectory(mjdref, ts, r10, v10, source="prior orbit")
+
+        def u(t, model=model):
+            tdb = tt_to_tdb(mjdref, np.asarray(t, float))
+            n = model.direction(mjdref, tdb).reshape(-1, 3)
+            _, ve = eph.posvel("earth", mjdref, tdb)
+            return n / 299792458.0 + ve / 299792458.0 ** 2
+
+        def freq(t, model=model):
+            return np.asarray(model.frequency(mjdref, tt_to_tdb(mjdref, np.asarray(t, float))),
+                              float).reshape(-1)
+
+        sets = []
+        n_events = {}
+        for inst in scn.instruments:
+            ev = read_events(Path(tmp) / f"{inst.name.lower()}_evt.fits")
+            if ev.mjdref != mjdref:
+                t_ev = ev.t + (ev.mjdref - mjdref) * 86400.0
+            else:
+                t_ev = ev.t
+            n_events[inst.name] = int(t_ev.size)
+            if t_ev.size == 0:
+                continue
+            tdb = spacecraft_to_tdb(t_ev, mjdref, ref_traj, model, eph)
+            _, frac = model.phase(mjdref, tdb)
+            sets.append(est.PhotonSet(t_ev, frac, ref_traj, u, freq, mjdref, inst.name,
+                                      direction=np.asarray(truth["pulsar"]["direction_icrs"])))
+    if not sets:
+        raise XnavError(f"{source}: seed {seed}: no events in any instrument")
+    stat = est.JointStatistic(settings["statistic"], int(settings["n_harmonics"]),
+                              int(settings["n_bins"]))
+    cs = [est.compress(s, stat, float(settings["chunk_s"])) for s in sets]
+    prior = est.Prior(prior_state, c_prior)
+    prob = est.JointProblem(cs, stat, mjdref, te, force=force, prior=prior)
+    res = est.joint_fit(prob, prior_el, max_iter=int(settings["max_iter"]))
+    err = res.state - truth_state
+    cov = res.state_covariance
+    chi2_state = float(err @ np.linalg.solve(cov, err))
+    chi2_pos = float(err[:3] @ np.linalg.solve(cov[:3, :3], err[:3]))
+    perr = prior_state - truth_state
+    out = {
+        "seed": int(seed), "scenario": source, "settings": settings,
+        "success": res.success, "status": res.status, "message": res.message,
+        "nit": res.nit, "nfev": res.nfev, "n_events": n_events,
+        "truth_state": truth_state.tolist(), "prior_state": prior_state.tolist(),
+        "prior_covariance": c_prior.tolist(),
+        "estimate_state": res.state.tolist(), "state_error": err.tolist(),
+        "state_covariance": cov.tolist(),
+        "elements_truth": truth_el.as_array().tolist(), "elements_estimate": res.x.tolist(),
+        "element_covariance": res.covariance.tolist(), "kappa": res.kappa,
+        "chi2_state": chi2_state, "chi2_position": chi2_pos,
+        "chi2_prior_state": float(perr @ np.linalg.solve(c_prior, perr)),
+        "weak_axis": res.weak_axis([np.asarray(truth["pulsar"]["direction_icrs"])],
+                                   [model.name]),
+        "wall_s": _time.perf_counter() - clock,
+    }
+    path = Path(outdir) / RESULT_PATTERN.format(int(seed))
+    with atomic_output(path) as tmp:
+        Path(tmp).write_text(json.dumps(_plain(out), indent=1))
+    return out
+
+
+def _plain(x):
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, float) and not math.isfinite(x):
+        return str(x)
+    return x
+
+
+# ------------------------------------------------------------------ many seeds
+def finished_seeds(outdir) -> set:
+    out = set()
+    for p in Path(outdir).glob("seed_*.json"):
+        try:
+            out.add(int(p.stem.split("_")[1]))
+        except ValueError:
+            continue
+    return out
+
+
+def run_campaign(tables: dict, source: str, seeds, outdir, settings: dict, *,
+                 scheduler: str | None = None, workers: int = 2, progress: bool = True,
+                 log=None) -> list:
+    """Navigate every seed not already in ``outdir`` on Dask; return the new results."""
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    say = log or (lambda m: None)
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    done = finished_seeds(outdir)
+    todo = [int(s) for s in seeds if int(s) not in done]
+    say(f"{len(done & set(map(int, seeds)))} seed(s) already done, {len(todo)} to run")
+    if not todo:
+        return []
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+    else:
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                               dashboard_address=None,
+                               env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+        client = Client(cluster)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(todo), desc="campaign", unit="seed")
+    results = []
+    try:
+        futures = [client.submit(navigate_seed, tables, source, s, str(outdir), settings,
+                                 key=f"xnav-seed-{s}-{os.getpid()}", pure=False) for s in todo]
+        for fut in as_completed(futures):
+            results.append(fut.result())
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return results
+
+
+def load_results(outdir) -> list:
+    out = []
+    for p in sorted(Path(outdir).glob("seed_*.json")):
+        out.append(json.loads(p.read_text()))
+    return out
+
+
+def summarise(results: list) -> dict:
+    """Bias, scatter and coverage over seeds (state at t0: m, m/s)."""
+    ok = [r for r in results if r.get("success")]
+    q6, q3 = coverage_quantiles(6), coverage_quantiles(3)
+    out = {"n_seeds": len(results), "n_converged": len(ok),
+           "expected_coverage": {k: float(math.erf(k / math.sqrt(2.0))) for k in COVERAGE_LEVELS}}
+    if not ok:
+        return out
+    err = np.array([r["state_error"] for r in ok], float)
+    c6 = np.array([r["chi2_state"] for r in ok])
+    c3 = np.array([r["chi2_position"] for r in ok])
+    n = len(ok)
+    cov = {}
+    for k in COVERAGE_LEVELS:
+        p = float(math.erf(k / math.sqrt(2.0)))
+        cov[k] = {"state_6d": float(np.mean(c6 <= q6[k])), "position_3d": float(np.mean(c3 <= q3[k])),
+                  "expected": p, "binomial_sigma": math.sqrt(p * (1 - p) / n)}
+    mean_cov = np.mean([np.asarray(r["state_covariance"]) for r in ok], axis=0)
+    from xnav.fisher import principal_axes
+
+    ax, vec = principal_axes(mean_cov[:3, :3])
+    proj = err[:, :3] @ vec
+    scatter_axes = proj.std(axis=0, ddof=1) if n > 1 else np.full(3, np.nan)
+    out.update({
+        "bias_state": err.mean(axis=0).tolist(),
+        "bias_sigma_of_mean": (err.std(axis=0, ddof=1) / math.sqrt(n)).tolist() if n > 1 else None,
+        "scatter_state": err.std(axis=0, ddof=1).tolist() if n > 1 else None,
+        "mean_quoted_sigma_state": np.sqrt(np.diag(mean_cov)).tolist(),
+        "position_axes_quoted_m": ax.tolist(),
+        "position_axes_scatter_m": scatter_axes.tolist(),
+        "coverage": {str(k): v for k, v in cov.items()},
+        "one_at_a_time": None,
+        "one_at_a_time_note": "the paper's one-at-a-time recipe is the SEPO navigator's "
+                              "(xnav.sepo); not run by this campaign",
+    })
+    return out
+
+
+def format_summary(s: dict) -> str:
+    lines = [f"seeds: {s['n_seeds']}, converged: {s['n_converged']}"]
+    if "coverage" not in s:
+        return "\n".join(lines)
+    lines.append(f"{'ellipsoid':>10} {'expected':>9} {'state (6-d)':>12} {'position (3-d)':>15} {'+-1 sigma':>10}")
+    for k, c in s["coverage"].items():
+        lines.append(f"{k + ' sigma':>10} {100 * c['expected']:8.1f}% {100 * c['state_6d']:11.1f}% "
+                     f"{100 * c['position_3d']:14.1f}% {100 * c['binomial_sigma']:9.1f}%")
+    b = s["bias_state"]
+    lines.append("bias (m, m/s): " + ", ".join(f"{x:.3g}" for x in b))
+    if s.get("scatter_state"):
+        lines.append("scatter (m, m/s): " + ", ".join(f"{x:.3g}" for x in s["scatter_state"]))
+    lines.append("quoted sigma (m, m/s): " + ", ".join(f"{x:.3g}" for x in s["mean_quoted_sigma_state"]))
+    lines.append("position principal axes, quoted vs scatter (m): " + "; ".join(
+        f"{q:.3g} vs {m:.3g}" for q, m in zip(s["position_axes_quoted_m"], s["position_axes_scatter_m"])))
+    lines.append("one-at-a-time recipe: not run (" + s["one_at_a_time_note"] + ")")
+    return "\n".join(lines)
+
+
+def plot_summary(results: list, path) -> None:
+    """Histogram of the chi-square of the state errors against the chi2(6) density."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.stats import chi2
+
+    ok = [r for r in results if r.get("success")]
+    c6 = np.array([r["chi2_state"] for r in ok])
+    fig, ax = plt.subplots(figsize=(6, 4))
+    if c6.size:
+        hi = max(25.0, float(np.percentile(c6, 99)))
+        ax.hist(c6, bins=min(30, max(5, c6.size // 2)), range=(0, hi), density=True,
+                alpha=0.6, label=f"{c6.size} seeds")
+        x = np.linspace(0, hi, 300)
+        ax.plot(x, chi2.pdf(x, 6), "k-", label="chi2, 6 dof")
+        for k, q in coverage_quantiles(6).items():
+            ax.axvline(q, color="0.5", ls=":", lw=1)
+            ax.text(q, ax.get_ylim()[1] * 0.9, f"{k} sigma", rotation=90, va="top", fontsize=8)
+    ax.set_xlabel("chi-square of the state error at t0 against its covariance")
+    ax.set_ylabel("density")
+    ax.legend()
+    fig.tight_layout()
+    from xnav.cli.common import atomic_output
+
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format=str(path).rsplit(".", 1)[-1])
+    plt.close(fig)
