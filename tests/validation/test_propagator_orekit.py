@@ -201,7 +201,6 @@ def test_one_day_drag_hp_and_srp(ore):
     assert err.max() <= 0.3
 
 
-@pytest.mark.slow
 def test_one_day_nrlmsise00_and_srp(ore):
     """NRLMSISE-00 drag + SRP: pymsis (Fortran MSIS-00) vs Orekit's Java port, each
     reading the same CSSI file. The implementations differ in details of the inputs
