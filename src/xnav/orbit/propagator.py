@@ -13,6 +13,16 @@ step, the accelerations there (for quintic Hermite dense output, ~1e-5 m between
 nodes), and optionally the 6x6 state transition matrix and the sensitivities to Cd and Cr.
 :func:`propagate_batch` does the same for K nearby initial states at once.
 
+Why hand-written: Orekit does all of this (and is the reference of the validation
+tests), but through a JVM at ~13x the cost for one orbit, with no way to share work
+between the hundreds of nearby candidate orbits SEPO needs; here the whole force model
+is a numba kernel over precomputed time tables.
+
+Limits: the fixed step does not stop at shadow boundaries (Orekit's integrator does);
+SRP switching off across the ~8 s penumbra costs a few cm per 6 h at A/m = 0.02 m^2/kg
+(tests). Relativity and solid tides are not modelled yet; a new term is one more kernel
+in ``_accel`` and one switch in :class:`ForceModel`.
+
 How (and why it is fast)
 ------------------------
 With a fixed step every stage time ``t0 + (i + c_j) h`` is known before integrating, so
