@@ -3,8 +3,9 @@ candidates, phase the photons once, build the engines, run the scans.
 
 All checks (files, pulsar identity, grid around the prior, prior epoch covered, events
 inside the orbit) run in :func:`prepare` before anything expensive. The orbit-dependent
-part of the barycentric correction that the engine needs (``u = n / c + v_E / c^2`` and
-the spin frequency at the photons' TDB) comes from :func:`xnav.timing.barycentric.exact_correction`
+part of the barycentric correction that the engine needs (``u``, the gradient of the
+correction with respect to the spacecraft position, ~``n / c + v_E / c^2``, and the spin
+frequency at the photons' TDB) comes from :func:`xnav.timing.barycentric.exact_correction`
 evaluated with the reference (prior) orbit; the photons' reference phases from
 :func:`xnav.timing.barycentric.spacecraft_to_tdb` and :meth:`TimingModel.phase`, streamed
 in blocks of ``BLOCK`` photons so that memory stays bounded by the event list itself.
@@ -29,6 +30,7 @@ from xnav.trajectory import Trajectory
 BLOCK = 4_000_000
 MAX_POINTING_OFFSET_DEG = 0.5
 PROPAGATION_MARGIN_S = 120.0
+GRADIENT_STEP_M = 1.0e5
 
 
 def sha256(path) -> str:
@@ -92,13 +94,31 @@ class Prepared:
         return self.model.phase(self.mjdref, t_tdb)[1]
 
     def geometry(self) -> DelayGeometry:
+        """``u(t)``: the gradient of the whole barycentric correction with respect to the
+        spacecraft position, by central differences of :func:`exact_correction` with the
+        reference orbit shifted by +-GRADIENT_STEP_M along each axis. To first order it
+        is ``n / c + v_E / c^2``; the differences also capture the orbit-dependent
+        parts of the solar Shapiro delay and of the Earth's state at the observer's TDB
+        (together ~15 ps over the grid, measured, 4e-10 cycle at 30 Hz). The correction
+        is linear in the offset to ~1e-17 s over 100 km; rounding gives ~1e-13 s."""
         from xnav.timing.barycentric import exact_correction
 
         ref, model, eph, mjdref = self.reference, self.model, self.ephemeris, self.mjdref
+        shifted = []
+        for axis in range(3):
+            d = np.zeros(3)
+            d[axis] = GRADIENT_STEP_M
+            shifted.append((Trajectory(ref.mjdref, ref.t, ref.r + d, ref.v, ref.source),
+                            Trajectory(ref.mjdref, ref.t, ref.r - d, ref.v, ref.source)))
 
         def u(t):
-            ex = exact_correction(np.asarray(t), mjdref, ref, model, eph)
-            return ex.direction / C_M_S + ex.v_earth / C_M_S ** 2
+            t = np.asarray(t, dtype=np.float64)
+            out = np.empty((t.size, 3))
+            for axis, (tp, tm) in enumerate(shifted):
+                cp = exact_correction(t, mjdref, tp, model, eph).correction
+                cm = exact_correction(t, mjdref, tm, model, eph).correction
+                out[:, axis] = (cp - cm) / (2.0 * GRADIENT_STEP_M)
+            return out
 
         def frequency(t):
             ex = exact_correction(np.asarray(t), mjdref, ref, model, eph)
