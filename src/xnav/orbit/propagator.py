@@ -58,13 +58,12 @@ d a / d Cr = a_srp / Cr.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
 
-from xnav.constants import (AU_M, F_EARTH_WGS84, R_EARTH_EQ_M, R_SUN_M,
-                            SOLAR_PRESSURE_1AU_N_M2)
+from xnav.constants import F_EARTH_WGS84, R_EARTH_EQ_M, R_SUN_M, SOLAR_PRESSURE_1AU_N_M2
 from xnav.errors import XnavError
 from xnav.orbit.forces.drag import (HARRIS_PRIESTER_TABLE, accel_drag,
                                     harris_priester_and_slope)
