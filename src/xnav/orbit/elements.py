@@ -86,7 +86,7 @@ def check_elements(el: np.ndarray, what: str = "elements") -> None:
     e = el[:, 1]
     if np.any((e < 0) | (e >= 1)):
         k = int(np.argmax((e < 0) | (e >= 1)))
-        raise XnavError(f"{what}: eccentricity e = {e[k]!r} (orbit {k}) is outside [0, 1); "
+        raise XnavError(f"{what}: eccentricity e = {float(e[k]):g} (orbit {k}) is outside [0, 1); "
                         "xnav handles closed (elliptic) orbits only")
     a = el[:, 0]
     if np.any(a <= R_EARTH_EQ_M):
@@ -104,7 +104,7 @@ def check_elements(el: np.ndarray, what: str = "elements") -> None:
 def _check_mu(mu: float) -> float:
     mu = float(mu)
     if not (np.isfinite(mu) and mu > 0):
-        raise XnavError(f"gravitational parameter mu = {mu!r} must be positive (m^3/s^2)")
+        raise XnavError(f"gravitational parameter mu = {float(mu):g} must be positive (m^3/s^2)")
     return mu
 
 
@@ -157,7 +157,7 @@ def solve_kepler(M, e) -> np.ndarray:
     else:
         k = int(np.flatnonzero(active.ravel())[0])
         raise XnavError(f"Kepler's equation did not converge in {KEPLER_MAX_ITER} Newton steps "
-                        f"for M = {M.ravel()[k]!r}, e = {e.ravel()[k]!r}")
+                        f"for M = {float(M.ravel()[k]):.17g}, e = {float(e.ravel()[k]):.17g}")
     return E + turns * _TWO_PI
 
 
