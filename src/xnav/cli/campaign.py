@@ -33,6 +33,8 @@ def build_parser():
     p.add_argument("--bins", type=int, default=50, help="chi2 bins (default 50)")
     p.add_argument("--gravity-degree", type=int, help="force model degree of the fit "
                                                       "(default: the scenario's)")
+    p.add_argument("--sepo", action="store_true",
+                   help="also run the paper's one-at-a-time recipe (xnav.sepo) on every seed")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -61,7 +63,7 @@ def main(argv=None):
     settings.update(prior_position_m=args.prior_position_m,
                     prior_velocity_m_s=args.prior_velocity_m_s, statistic=args.statistic,
                     n_harmonics=args.harmonics, n_bins=args.bins,
-                    gravity_degree=args.gravity_degree)
+                    gravity_degree=args.gravity_degree, sepo=bool(args.sepo))
     if not (args.prior_position_m > 0 and args.prior_velocity_m_s > 0):
         raise XnavError("--prior-position-m and --prior-velocity-m-s must be positive")
     est.JointStatistic(args.statistic, args.harmonics, args.bins)  # validates

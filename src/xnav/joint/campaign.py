@@ -18,8 +18,10 @@ ellipsoids (the fraction of seeds whose chi-square of the state error against th
 quoted state covariance is below the chi-square quantile of 68.27, 95.45 and 99.73 %,
 for 6 degrees of freedom (state) and 3 (position)).
 
-The paper's one-at-a-time recipe belongs to the SEPO navigator (:mod:`xnav.sepo`); it
-is not run here (see the report of issue 6): the summary has a slot for it.
+With ``settings["sepo"]`` the paper's one-at-a-time recipe (the SEPO navigator,
+:mod:`xnav.sepo`) also runs on the same events from the same prior, and the summary puts
+its coverage beside the joint estimate's (its element errors taken as independent, as
+the paper quotes them).
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ def coverage_quantiles(dof: int) -> dict:
 def default_settings() -> dict:
     return {"prior_position_m": 1000.0, "prior_velocity_m_s": 1.0, "statistic": "z2",
             "n_harmonics": 8, "n_bins": 50, "chunk_s": 10.0, "max_iter": 50,
-            "gravity_degree": None}
+            "gravity_degree": None, "sepo": False}
 
 
 # ------------------------------------------------------------------ one seed
@@ -119,6 +121,9 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
             _, frac = model.phase(mjdref, tdb)
             sets.append(est.PhotonSet(t_ev, frac, ref_traj, u, freq, mjdref, inst.name,
                                       direction=np.asarray(truth["pulsar"]["direction_icrs"])))
+        sepo = None
+        if settings.get("sepo"):
+            sepo = _sepo_one_at_a_time(tmp, scn, prior_el, fm, truth_el, truth_state)
     if not sets:
         raise XnavError(f"{source}: seed {seed}: no events in any instrument")
     stat = est.JointStatistic(settings["statistic"], int(settings["n_harmonics"]),
@@ -146,12 +151,52 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
         "chi2_prior_state": float(perr @ np.linalg.solve(c_prior, perr)),
         "weak_axis": res.weak_axis([np.asarray(truth["pulsar"]["direction_icrs"])],
                                    [model.name]),
+        "sepo": sepo,
         "wall_s": _time.perf_counter() - clock,
     }
     path = Path(outdir) / RESULT_PATTERN.format(int(seed))
     with atomic_output(path) as tmp:
         Path(tmp).write_text(json.dumps(_plain(out), indent=1))
     return out
+
+
+def _sepo_one_at_a_time(folder, scn, prior_el, force_model, truth_el, truth_state) -> dict:
+    """The paper's recipe (xnav.sepo: one element at a time, Gaussian fits, bootstrap
+    SNR) from the same prior on the same events; its element errors (independent, as
+    the paper quotes them) mapped to the state at t0 by the Jacobian."""
+    from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
+    from xnav.sepo.config import config_from_tables
+    from xnav.sepo.pipeline import prepare
+
+    el = Elements.from_array(prior_el).to_km_deg()
+    keys = ("a_km", "e", "i_deg", "raan_deg", "argp_deg", "M_deg")
+    events = [str(Path(folder) / f"{i.name.lower()}_evt.fits") for i in scn.instruments]
+    try:
+        cfg = config_from_tables({"inputs": {"events": events,
+                                             "par": str(Path(folder) / "pulsar.par")},
+                                  "prior": {"epoch": scn.epoch, **dict(zip(keys, el))},
+                                  "force_model": dict(force_model)}, "campaign")
+        out = prepare(cfg).run()
+    except XnavError as exc:
+        return {"success": False, "message": f"refused: {exc}"}
+    x = np.asarray(out.estimate, float)
+    sig = np.asarray(out.sigma, float)
+    e = Elements.from_array(x)
+    r, v = elements_to_state(e)
+    J = jacobian_elements_to_state(e)
+    cov = J @ np.diag(sig ** 2) @ J.T
+    err = np.concatenate([r, v]) - truth_state
+    try:
+        c6 = float(err @ np.linalg.solve(cov, err))
+        c3 = float(err[:3] @ np.linalg.solve(cov[:3, :3], err[:3]))
+    except np.linalg.LinAlgError:
+        c6 = c3 = math.inf
+    el_err = x - truth_el.as_array()
+    return {"success": bool(out.converged), "message": out.message,
+            "elements_estimate": x.tolist(), "element_sigma": sig.tolist(),
+            "element_error_over_sigma": (el_err / sig).tolist(),
+            "state_error": err.tolist(), "state_covariance": cov.tolist(),
+            "chi2_state": c6, "chi2_position": c3}
 
 
 def _plain(x):
@@ -260,11 +305,26 @@ def summarise(results: list) -> dict:
         "position_axes_quoted_m": ax.tolist(),
         "position_axes_scatter_m": scatter_axes.tolist(),
         "coverage": {str(k): v for k, v in cov.items()},
-        "one_at_a_time": None,
-        "one_at_a_time_note": "the paper's one-at-a-time recipe is the SEPO navigator's "
-                              "(xnav.sepo); not run by this campaign",
+        "one_at_a_time": _coverage_of([r["sepo"] for r in ok if r.get("sepo")]),
+        "one_at_a_time_note": "the paper's recipe (xnav.sepo), same events and prior; "
+                              "element errors taken as independent, as the paper quotes them",
     })
     return out
+
+
+def _coverage_of(rs: list):
+    rs = [r for r in rs if r.get("success") is not None and "chi2_state" in r]
+    if not rs:
+        return None
+    q6, q3 = coverage_quantiles(6), coverage_quantiles(3)
+    c6 = np.array([r["chi2_state"] for r in rs])
+    c3 = np.array([r["chi2_position"] for r in rs])
+    z = np.array([r["element_error_over_sigma"] for r in rs])
+    return {"n": len(rs), "n_converged": int(sum(bool(r["success"]) for r in rs)),
+            "coverage": {str(k): {"state_6d": float(np.mean(c6 <= q6[k])),
+                                  "position_3d": float(np.mean(c3 <= q3[k])),
+                                  "per_element_within_k_sigma": np.mean(np.abs(z) <= k, axis=0).tolist()}
+                         for k in COVERAGE_LEVELS}}
 
 
 def format_summary(s: dict) -> str:
@@ -282,7 +342,15 @@ def format_summary(s: dict) -> str:
     lines.append("quoted sigma (m, m/s): " + ", ".join(f"{x:.3g}" for x in s["mean_quoted_sigma_state"]))
     lines.append("position principal axes, quoted vs scatter (m): " + "; ".join(
         f"{q:.3g} vs {m:.3g}" for q, m in zip(s["position_axes_quoted_m"], s["position_axes_scatter_m"])))
-    lines.append("one-at-a-time recipe: not run (" + s["one_at_a_time_note"] + ")")
+    o = s.get("one_at_a_time")
+    if o is None:
+        lines.append("one-at-a-time recipe (xnav.sepo): not run (campaign --sepo runs it)")
+    else:
+        lines.append(f"one-at-a-time recipe (xnav.sepo), {o['n']} seeds ({o['n_converged']} converged):")
+        for k, c in o["coverage"].items():
+            per = " ".join(f"{100 * x:.0f}" for x in c["per_element_within_k_sigma"])
+            lines.append(f"{k + ' sigma':>10} state (6-d) {100 * c['state_6d']:5.1f}%  position (3-d) "
+                         f"{100 * c['position_3d']:5.1f}%  per element a e i raan argp M: {per} %")
     return "\n".join(lines)
 
 
