@@ -122,3 +122,19 @@ def test_campaign_on_dask_killed_and_resumed(tmp_path):
     assert summary["n_seeds"] == 6
     assert (out / "coverage.png").stat().st_size > 1000
     assert "1 sigma" in done.stdout.decode()
+
+
+def test_summary_puts_the_one_at_a_time_recipe_beside_the_joint_estimate():
+    def seed(c6, z):
+        return {"success": True, "state_error": [1.0] * 6, "state_covariance": np.eye(6).tolist(),
+                "chi2_state": 1.0, "chi2_position": 1.0,
+                "sepo": {"success": True, "chi2_state": c6, "chi2_position": c6 / 2,
+                         "element_error_over_sigma": [z] * 6}}
+    s = cp.summarise([seed(100.0, 5.0), seed(1.0, 0.5), seed(3.0, 1.5)])
+    o = s["one_at_a_time"]
+    assert o["n"] == 3
+    # chi2(6) quantiles 7.04 / 11.3 / 18.2: two of three seeds inside each ellipsoid
+    assert o["coverage"]["1"]["state_6d"] == pytest.approx(2 / 3)
+    assert o["coverage"]["1"]["per_element_within_k_sigma"] == pytest.approx([1 / 3] * 6)
+    assert o["coverage"]["2"]["per_element_within_k_sigma"] == pytest.approx([2 / 3] * 6)
+    assert "one-at-a-time recipe (xnav.sepo), 3 seeds" in cp.format_summary(s)
