@@ -104,3 +104,34 @@ def test_cli_refuses_with_one_line(sim, tmp_path):
     assert p.stderr.count("\n") == 1 and "xnav navigate: error:" in p.stderr
     assert "does not contain the prior" in p.stderr
     assert not out.exists()
+
+
+def test_navigate_cli_end_to_end(sim, tmp_path):
+    """xnav navigate on the 44-minute simulation: JSON result, plots, Table-4 text."""
+    import json
+
+    from xnav.cli.navigate import main
+
+    grid = ("[grid]\na_m = [-200, 200, 80]\ne = [-0.0018, 0.0182, 0.004]\n"
+            "i_deg = [-0.5, 0.5, 0.2]\nraan_deg = [-1, 1, 0.4]\nargp_deg = [-1, 1, 0.4]\n"
+            "M_deg = [-1, 1, 0.4]\n[navigation]\nbootstrap = 2\nmax_iterations = 0\n"
+            "[statistic]\nn_bins = 32\n")
+    prior = {"epoch": '"2017-09-05T07:59:00"', **ELEMENTS}  # the elements' own epoch
+    cfg = _toml(tmp_path / "nav.toml", _inputs(sim), grid, prior=prior)
+    out = tmp_path / "result.json"
+    rc = main([str(cfg), "-o", str(out), "--plots", str(tmp_path / "plots"), "--no-progress"])
+    res = json.loads(out.read_text())
+    assert rc in (0, 1)  # 1 only if a Gaussian fit failed on this very short span
+    for key in ("estimate", "prior", "deviation_from_prior", "sigma", "sigma3", "state_t0",
+                "passes", "settings", "input_sha256", "engine", "per_instrument"):
+        assert key in res, key
+    scans = res["passes"][-1]["scans"]["combined"]
+    assert [s["element"] for s in scans] == ["a", "e", "i", "raan", "argp", "M"]
+    assert all(len(s["values"]) == len(s["deviations"]) >= 5 for s in scans)
+    assert all(len(s["bootstrap_values"]) == 2 for s in scans)
+    import hashlib
+    ev = str(sim / "le_evt.fits")
+    assert res["input_sha256"][ev] == hashlib.sha256(Path(ev).read_bytes()).hexdigest()
+    assert (tmp_path / "plots" / "sepo_scans.png").stat().st_size > 10_000
+    assert (tmp_path / "plots" / "sepo_profile.png").stat().st_size > 5_000
+    assert res["engine"]["LE"]["bound_relative"] <= 1e-6

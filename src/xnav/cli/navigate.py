@@ -86,4 +86,7 @@ def main(argv=None):
 
         write_plots(result, args.plots, profiles_for(prep, outcome, cfg.statistic.n_bins))
     print(table(result))
-    return 0 if outcome.converged else 1
+    fits_ok = outcome.final is not None and all(r.fit.ok for r in outcome.final.scans["combined"])
+    # exit 1: a fit failed, or the iteration did not converge (0 iterations: the paper's
+    # single pass, nothing to converge)
+    return 0 if fits_ok and (outcome.converged or cfg.max_iterations == 0) else 1
