@@ -5,10 +5,13 @@ Why this exists
 ---------------
 The paper's method re-corrects every photon to the barycentre and re-folds it for every
 candidate orbit (126 candidates x 1.6e8 LE photons per pass). Only one part of the
-barycentric correction depends on the spacecraft orbit: ``tau_sc(t) = r_sc(t) . u(t)``
-with ``u = n / c + v_E / c^2`` (the geometric Roemer term and the observer's part of the
-Einstein delay; the orbit-dependent part of the solar Shapiro delay is ~1e-11 s for the
-grid's 100 km offsets and is left out, a 3e-10 cycle effect at the Crab's 30 Hz). So the
+barycentric correction depends on the spacecraft orbit, and linearly to ~1e-17 s over
+the grid's 100 km offsets: ``tau_sc(t) = r_sc(t) . u(t)`` with ``u ~ n / c + v_E / c^2``
+(the geometric Roemer term and the observer's part of the Einstein delay). The pipeline
+(:mod:`xnav.sepo.pipeline`) takes ``u`` as the numerical gradient of the full correction
+with respect to ``r_sc``, which also carries the orbit-dependent parts of the solar
+Shapiro delay and of the Earth's state at the observer's TDB (~15 ps over the grid,
+5e-10 cycle at the Crab's 30 Hz, measured). So the
 photons are phased once with a reference orbit (the prior), and a candidate ``k``
 differs from it only by the phase shift
 

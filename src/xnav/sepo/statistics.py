@@ -7,6 +7,12 @@ The three statistics the SEPO navigator maximises:
 * ``z2``: Rayleigh/Buccheri ``Z^2_n = (2/N) sum_{m=1..n} |sum_i w_i exp(2 pi i m phi_i)|^2``;
 * ``htest``: de Jager's H = max_{1<=m<=20} (Z^2_m - 4 m + 4).
 
+A property of the binned chi2 that matters for navigation: it is not invariant under a
+constant phase shift. A sharp peak (the Crab's main peak has HWHM ~0.015 cycle) split
+across two bins gives a lower chi2 than the same peak inside one bin, so an orbit error
+that mostly shifts the mean phase (short spans) can *raise* chi2 (seen on a 5-minute
+simulated span: +8 % at M - 0.8 deg, 32 bins). Z^2_n and H are shift-invariant.
+
 They are computed here from the two compressed forms the fast engine produces (a
 histogram, or the harmonic sums ``C_m``) and, for the naive reference path, directly
 from photon phases. ``xnav.profile`` holds the user-facing folding tools; this module
