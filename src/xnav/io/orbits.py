@@ -369,7 +369,7 @@ def _read_sp3(path, max_gap, satellite):
     sat = satellite if satellite is not None else sats[0]
     if sat not in sats:
         raise XnavError(f"{path}: satellite {sat!r} is not in the file (it has {', '.join(sats)})")
-    ep_fields, pos, vel, have_v = [], [], [], []
+    ep_fields, pos, vel = [], [], []
     cur = None
     for ln in lines:
         if ln.startswith("*"):
