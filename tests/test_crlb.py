@@ -149,3 +149,23 @@ def test_cli_writes_json_and_refuses_bad_input(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "not found" in err and "go together" in err
     assert not bad.exists()
+
+
+def test_marginal_bound_and_prior_information_on_known_cases():
+    from xnav.fisher import cramer_rao, fisher_matrix, gaussian_prior_information, marginal_bound
+
+    rng = np.random.default_rng(2)
+    g = rng.normal(size=(200, 3)) * 1e-6
+    fim = fisher_matrix(g, np.ones(200), 30.0, 5.0)
+    a, b = cramer_rao(fim), marginal_bound(fim, 1)
+    np.testing.assert_allclose(b.covariance, a.covariance, rtol=1e-10)
+    np.testing.assert_allclose(b.one_at_a_time, a.one_at_a_time, rtol=1e-12)
+    # two nuisances = marginalising the first two parameters of the inverse
+    full = np.linalg.inv(fim)
+    np.testing.assert_allclose(marginal_bound(fim, 2).covariance, full[2:, 2:], rtol=1e-8)
+    # a prior on y = J theta adds J^T C^-1 J; for J = identity, C^-1
+    C = np.diag([4.0, 9.0, 1.0]) + 0.5
+    np.testing.assert_allclose(gaussian_prior_information(np.eye(3), C), np.linalg.inv(C),
+                               rtol=1e-12)
+    with pytest.raises(ValueError):
+        gaussian_prior_information(np.eye(3), np.diag([1.0, 0.0, 1.0]))
