@@ -25,7 +25,7 @@ def toy():
     ref = sc.trajectory(ref_el)
     grid = Grid.paper()
     cands = []
-    for k in range(6):
+    for k in (0, 2, 5):  # a, i, M: the largest delay drifts of the grid
         _, els = candidates_for(ref_el, grid, k)
         cands += [els[0], els[len(els) // 2 + 1], els[-1]]
     trajs = sc.trajectories(cands) + [ref]

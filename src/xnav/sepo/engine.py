@@ -359,9 +359,12 @@ class SignificanceEngine:
         t = np.asarray(t, dtype=np.float64)
         frac = np.asarray(phase, dtype=np.float64)
         frac = frac - np.floor(frac)
-        order = np.argsort(t, kind="stable").astype(np.int64)
-        t = t[order]
-        frac = frac[order]
+        if t.size < 2 or bool(np.all(t[1:] >= t[:-1])):  # event lists come sorted
+            order = np.arange(t.size, dtype=np.int64)
+        else:
+            order = np.argsort(t, kind="stable").astype(np.int64)
+            t = t[order]
+            frac = frac[order]
         span = float(t[-1] - t[0]) if t.size else 0.0
         d = (0.0, 0.0, 0.0)
         bound = 0.0
