@@ -112,7 +112,23 @@ def timing(args) -> int:
     print(f"RATIO joint fit / one grid pass = {(t_comp + t_fit) / t_grid:.2f}")
     truth = np.array([el[0] * 1e3, el[1], *np.radians(el[2:])])
     print("joint error / sigma:", np.round((res.x - truth) / res.sigma, 2).tolist())
-    print("weak axis:", json.dumps(res.weak_axis()))
+    print("joint weak axis (m):", round(res.weak_axis()["sigma_m"], 1))
+    from xnav.joint import covariance as cv, crlb
+
+    import dataclasses
+
+    from xnav.orbit.elements import Elements
+
+    # The bound at the truth and at the estimate: with one pulsar and no prior the weak
+    # axis is hundreds of km, where the orbit is no longer linear in the elements, so
+    # the information's directions differ between the two points; the like-for-like
+    # efficiency compares the fit's covariance with the bound at the same orbit.
+    for label, el_km_deg in (("truth", scn.elements_km_deg),
+                             ("estimate", Elements.from_array(res.x).to_km_deg())):
+        b = crlb.bound_for_scenarios(dataclasses.replace(scn, elements_km_deg=tuple(el_km_deg)))
+        lam = cv.whitened_eigenvalues(res.covariance, b.element_covariance)
+        print(f"CRLB at the {label}: weak axis {b.weak_axis()['sigma_m']:.1f} m; efficiency "
+              f"(joint / bound, sigma ratio per principal axis) {np.round(np.sqrt(lam), 3).tolist()}")
     return 0
 
 
