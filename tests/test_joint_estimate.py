@@ -114,3 +114,28 @@ def test_prior_constrains_and_a_weak_prior_falls_back(world):
     res2 = est.joint_fit(problem(sets, prior=loose), ref)
     # a prior of 1000 km: the photon-only answer, to a hundredth of its sigma
     assert np.all(np.abs(res2.x - free.x) < 0.01 * free.sigma)
+
+
+def test_sets_sharing_a_group_add_coherently(world):
+    """Two instruments of one pulsar with one template and phase offset (same group):
+    their harmonic sums add, so splitting one event list in two changes nothing."""
+    _, ref, sets = world
+    a = sets[0]
+    pick = np.random.default_rng(0).random(a.t.size) < 0.5
+    halves = [est.PhotonSet(a.t[m], a.phase[m], a.reference, a.u, a.frequency, a.mjdref,
+                            f"half{k}", group="A") for k, m in enumerate((pick, ~pick))]
+    whole = problem([a]).evaluate(ref)
+    split = problem(halves).evaluate(ref)
+    # chunk boundaries differ between the split and the whole list; the expansion error
+    # of either is < 1e-12 of the statistic, so 1e-9 relative is a strict comparison
+    assert split.value == pytest.approx(whole.value, rel=1e-9)
+    np.testing.assert_allclose(split.grad, whole.grad, rtol=1e-6,
+                               atol=1e-9 * np.abs(whole.grad).max())
+    # Separate groups (a template and offset each) add statistics instead. Algebraically
+    # |C1|^2/N1 + |C2|^2/N2 - |C1 + C2|^2/N = |D|^2 >= 0 per harmonic, with D complex
+    # Gaussian noise of unit mean square when both halves share the profile: the
+    # difference of S/2 is Gamma(8, 1) for 8 harmonics (mean 8, sd 2.83); 4 sd allowed.
+    apart = [est.PhotonSet(h.t, h.phase, h.reference, h.u, h.frequency, h.mjdref, h.name)
+             for h in halves]
+    diff = problem(apart).evaluate(ref).value - whole.value
+    assert 0.0 < diff < 8.0 + 4 * 2.83, diff
