@@ -96,3 +96,27 @@ def test_inject_and_recover(toy, k, offset):
     assert abs(err) < 3 * quoted, (ELEMENTS[k], err, out.sigma[k], row.bootstrap_sigma)
     # the offset was many sigma: the recovery is not that of a flat scan
     assert abs(offset) > 5 * quoted
+
+
+def test_instruments_combine_by_summing(toy):
+    """Two instruments (the toy photons split in two): the combined scan is the sum of
+    theirs (the paper's "all detectors"), each gets its own estimate and errors."""
+    sc, g = toy
+    prior = sc.truth.copy()
+    ref = sc.trajectory(prior)
+    phase = naive_phases(sc.t, ref, sc.correct, sc.phase_of)
+    stat = Statistic("chi2", 32)
+    halves = [slice(0, None, 2), slice(1, None, 2)]
+    insts = [InstrumentInput(name, lambda edges, s=s: SignificanceEngine.build(
+        sc.t[s], phase[s], sc.geometry(), ref, stat, edge_candidates=edges), sc.t[s].size)
+        for name, s in zip(("LE", "ME"), halves)]
+    coarse = Grid(g.lo, g.hi, 2.0 * g.step)  # 6 points per element: the sum is what is tested
+    out = navigate(insts, sc.trajectories, prior, coarse, bootstrap=2, max_iterations=0, seed=3)
+    sc_ = out.final.scans
+    assert set(out.per_instrument) == {"LE", "ME"}
+    for k in range(6):
+        np.testing.assert_allclose(sc_["combined"][k].values,
+                                   sc_["LE"][k].values + sc_["ME"][k].values, rtol=1e-12)
+        np.testing.assert_allclose(sc_["combined"][k].boot_values,
+                                   sc_["LE"][k].boot_values + sc_["ME"][k].boot_values, rtol=1e-12)
+    assert not np.allclose(sc_["LE"][5].values, sc_["ME"][5].values)
