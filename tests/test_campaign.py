@@ -138,3 +138,12 @@ def test_summary_puts_the_one_at_a_time_recipe_beside_the_joint_estimate():
     assert o["coverage"]["1"]["per_element_within_k_sigma"] == pytest.approx([1 / 3] * 6)
     assert o["coverage"]["2"]["per_element_within_k_sigma"] == pytest.approx([2 / 3] * 6)
     assert "one-at-a-time recipe (xnav.sepo), 3 seeds" in cp.format_summary(s)
+
+
+def test_a_failing_seed_is_recorded_not_fatal(tmp_path):
+    bad = tomllib.loads(TINY)
+    bad["simulation"]["instruments"] = ["NOSUCH"]  # refused by the simulator
+    r = cp.navigate_seed_recorded(bad, "bad", 7, str(tmp_path), cp.default_settings())
+    assert r["success"] is False and r["status"] == -1 and "NOSUCH" in r["message"]
+    assert cp.finished_seeds(tmp_path) == {7}
+    assert cp.summarise(cp.load_results(tmp_path))["n_converged"] == 0

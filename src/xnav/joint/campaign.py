@@ -129,6 +129,7 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
     stat = est.JointStatistic(settings["statistic"], int(settings["n_harmonics"]),
                               int(settings["n_bins"]))
     cs = [est.compress(s, stat, float(settings["chunk_s"])) for s in sets]
+    del sets  # the photons themselves are no longer needed (only their chunk moments)
     prior = est.Prior(prior_state, c_prior)
     prob = est.JointProblem(cs, stat, mjdref, te, force=force, prior=prior)
     res = est.joint_fit(prob, prior_el, max_iter=int(settings["max_iter"]))
@@ -214,6 +215,23 @@ def _plain(x):
 
 
 # ------------------------------------------------------------------ many seeds
+def navigate_seed_recorded(tables: dict, source: str, seed: int, outdir: str,
+                           settings: dict) -> dict:
+    """:func:`navigate_seed`, but a seed that raises is recorded as failed (its JSON says
+    why, and the summary counts it as not converged) instead of stopping the campaign.
+    A resumed campaign skips it like any finished seed; delete its file to retry it."""
+    from xnav.cli.common import atomic_output
+
+    try:
+        return navigate_seed(tables, source, seed, outdir, settings)
+    except Exception as exc:  # noqa: BLE001 -- recorded, with its type and message
+        out = {"seed": int(seed), "scenario": source, "settings": settings, "success": False,
+               "status": -1, "message": f"failed: {type(exc).__name__}: {exc}"}
+        with atomic_output(Path(outdir) / RESULT_PATTERN.format(int(seed))) as tmp:
+            Path(tmp).write_text(json.dumps(_plain(out), indent=1))
+        return out
+
+
 def finished_seeds(outdir) -> set:
     out = set()
     for p in Path(outdir).glob("seed_*.json"):
@@ -252,7 +270,7 @@ def run_campaign(tables: dict, source: str, seeds, outdir, settings: dict, *,
         bar = tqdm(total=len(todo), desc="campaign", unit="seed")
     results = []
     try:
-        futures = [client.submit(navigate_seed, tables, source, s, str(outdir), settings,
+        futures = [client.submit(navigate_seed_recorded, tables, source, s, str(outdir), settings,
                                  key=f"xnav-seed-{s}-{os.getpid()}", pure=False) for s in todo]
         for fut in as_completed(futures):
             results.append(fut.result())
