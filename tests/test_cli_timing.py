@@ -166,7 +166,7 @@ def test_fold_json_and_plot(rxte, tmp_path, capsys):
 # -------------------------------------------------------------------- demo
 def test_demo_runs_on_the_shared_data(rxte, capsys, monkeypatch):
     monkeypatch.setenv("XNAV_SHARED_DATA", str(Path(rxte["events"]).parents[1]))
-    assert demo.main([]) == 0
+    assert demo.main(["--rxte"]) == 0
     out = capsys.readouterr().out
     assert "H-test" in out and "chi2" in out and "J1513-5908" in out
 
@@ -174,7 +174,7 @@ def test_demo_runs_on_the_shared_data(rxte, capsys, monkeypatch):
 def test_demo_without_data_says_what_it_needs(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("XNAV_SHARED_DATA", str(tmp_path))
     monkeypatch.setattr(demo, "candidate_folders", lambda *a, **k: [tmp_path])
-    assert demo.main([]) == 2
+    assert demo.main(["--rxte"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
     assert "B1509_RXTE_short.fits" in err[0] and "XNAV_SHARED_DATA" in err[0]
