@@ -25,7 +25,6 @@ The issue's full version (50 seeds of 5-day LE: 1.6e8 events per seed) is
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import tempfile
@@ -113,10 +112,10 @@ def timing(args) -> int:
     truth = np.array([el[0] * 1e3, el[1], *np.radians(el[2:])])
     print("joint error / sigma:", np.round((res.x - truth) / res.sigma, 2).tolist())
     print("joint weak axis (m):", round(res.weak_axis()["sigma_m"], 1))
-    from xnav.joint import covariance as cv, crlb
-
     import dataclasses
 
+    from xnav.joint import covariance as cv
+    from xnav.joint import crlb
     from xnav.orbit.elements import Elements
 
     # The bound at the truth and at the estimate: with one pulsar and no prior the weak
@@ -133,7 +132,9 @@ def timing(args) -> int:
 
 
 def campaign(args) -> int:
-    from xnav.joint import campaign as cp, covariance as cv, crlb
+    from xnav.joint import campaign as cp
+    from xnav.joint import covariance as cv
+    from xnav.joint import crlb
     from xnav.simulate.scenario import scenario_from_tables
 
     tables = scenario_tables(args.hours, args.gravity_degree)

@@ -47,7 +47,7 @@ def test_coverage_of_gaussian_errors_is_the_nominal_one():
                     "chi2_state": float(e @ np.linalg.solve(cov, e)),
                     "chi2_position": float(e[:3] @ np.linalg.solve(cov[:3, :3], e[:3]))})
     s = cp.summarise(res)
-    for k, c in s["coverage"].items():
+    for c in s["coverage"].values():
         # binomial 1-sigma of a fraction over 4000 seeds: <= 0.74 %; allow 4 sigma
         tol = 4 * math.sqrt(c["expected"] * (1 - c["expected"]) / n)
         assert abs(c["state_6d"] - c["expected"]) < tol
@@ -110,7 +110,7 @@ def test_campaign_on_dask_killed_and_resumed(tmp_path):
         proc.wait(timeout=30)
     first = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.glob("seed_*.json")}
     assert 1 <= len(first) < 6, "the kill came too late to test a resume"
-    done = subprocess.run(cmd, capture_output=True, env=env, timeout=400)
+    done = subprocess.run(cmd, capture_output=True, env=env, timeout=400, check=False)
     assert done.returncode == 0, done.stderr.decode()[-2000:]
     assert f"{len(first)} seed(s) already done, {6 - len(first)} to run" in done.stderr.decode()
     files = sorted(out.glob("seed_*.json"))

@@ -152,7 +152,12 @@ def test_cli_writes_json_and_refuses_bad_input(tmp_path, capsys):
 
 
 def test_marginal_bound_and_prior_information_on_known_cases():
-    from xnav.fisher import cramer_rao, fisher_matrix, gaussian_prior_information, marginal_bound
+    from xnav.fisher import (
+        cramer_rao,
+        fisher_matrix,
+        gaussian_prior_information,
+        marginal_bound,
+    )
 
     rng = np.random.default_rng(2)
     g = rng.normal(size=(200, 3)) * 1e-6

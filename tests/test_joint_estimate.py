@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from xnav.errors import XnavError
-from xnav.joint import crlb, estimate as est, synthetic as syn
+from xnav.joint import crlb
+from xnav.joint import estimate as est
+from xnav.joint import synthetic as syn
 from xnav.orbit.propagator import ForceModel
 from xnav.simulate.templates import get_template
 
@@ -36,7 +38,8 @@ def world():
     return truth, ref, sets
 
 
-def problem(sets, stat=est.JointStatistic("z2", n_harmonics=8), prior=None):
+def problem(sets, stat=None, prior=None):
+    stat = est.JointStatistic("z2", n_harmonics=8) if stat is None else stat
     cs = [est.compress(s, stat) for s in sets]
     return est.JointProblem(cs, stat, MJDREF, EPOCH, force=FORCE, prior=prior)
 

@@ -6,7 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from xnav.joint import covariance as cv, crlb, estimate as est, synthetic as syn
+from xnav.joint import covariance as cv
+from xnav.joint import crlb
+from xnav.joint import estimate as est
+from xnav.joint import synthetic as syn
 from xnav.orbit.propagator import ForceModel
 from xnav.simulate.templates import get_template
 

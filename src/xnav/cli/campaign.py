@@ -44,7 +44,8 @@ def main(argv=None):
     import tomllib
 
     from xnav.errors import XnavError
-    from xnav.joint import campaign as cp, estimate as est
+    from xnav.joint import campaign as cp
+    from xnav.joint import estimate as est
     from xnav.simulate.scenario import load_scenario
 
     args = build_parser().parse_args(argv)

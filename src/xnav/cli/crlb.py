@@ -46,8 +46,8 @@ def format_table(rep: dict) -> str:
     conv = [("a", "m", 1.0), ("e", "", 1.0), ("i", "deg", 180 / math.pi),
             ("raan", "deg", 180 / math.pi), ("argp", "deg", 180 / math.pi),
             ("M", "deg", 180 / math.pi)]
-    lines = [f"Cramer-Rao bound (1 sigma), {rep['phase_offsets']} phase offset(s) marginalised; "
-             f"partials: {', '.join(rep['force_terms_partials'])}"]
+    lines = [(f"Cramer-Rao bound (1 sigma), {rep['phase_offsets']} phase offset(s) "
+              f"marginalised; partials: {', '.join(rep['force_terms_partials'])}")]
     for p in rep["pulsars"]:
         for name, i in p["instruments"].items():
             lines.append(f"  {p['name']} {name}: S {i['pulsed_rate_cps']:g} c/s, "

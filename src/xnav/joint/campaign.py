@@ -60,7 +60,8 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
     from xnav.cli.common import atomic_output
     from xnav.io.events import read_events
     from xnav.io.par import read_par
-    from xnav.joint import crlb, estimate as est
+    from xnav.joint import crlb
+    from xnav.joint import estimate as est
     from xnav.orbit.elements import Elements, elements_to_state, state_to_elements
     from xnav.orbit.integrators import hermite_quintic
     from xnav.orbit.propagator import ForceModel
@@ -165,7 +166,11 @@ def _sepo_one_at_a_time(folder, scn, prior_el, force_model, truth_el, truth_stat
     """The paper's recipe (xnav.sepo: one element at a time, Gaussian fits, bootstrap
     SNR) from the same prior on the same events; its element errors (independent, as
     the paper quotes them) mapped to the state at t0 by the Jacobian."""
-    from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
+    from xnav.orbit.elements import (
+        Elements,
+        elements_to_state,
+        jacobian_elements_to_state,
+    )
     from xnav.sepo.config import config_from_tables
     from xnav.sepo.pipeline import prepare
 

@@ -41,8 +41,13 @@ import numpy as np
 
 from xnav.constants import C_M_S
 from xnav.errors import XnavError
-from xnav.fisher import (delay_partials, gaussian_prior_information, marginal_bound,
-                         phase_information, principal_axes)
+from xnav.fisher import (
+    delay_partials,
+    gaussian_prior_information,
+    marginal_bound,
+    phase_information,
+    principal_axes,
+)
 
 ELEMENT_NAMES = ("a", "e", "i", "raan", "argp", "M")
 ELEMENT_UNITS = ("m", "", "rad", "rad", "rad", "rad")
@@ -113,7 +118,11 @@ def orbit_partials(elements, mjdref: int, epoch: float, t_start: float, t_stop: 
     Nodes are ``epoch + k step`` (both directions from the epoch, so every node is an
     integration node: no interpolation of the STM).
     """
-    from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
+    from xnav.orbit.elements import (
+        Elements,
+        elements_to_state,
+        jacobian_elements_to_state,
+    )
     from xnav.orbit.propagator import ForceModel, propagate
     from xnav.trajectory import Trajectory
 

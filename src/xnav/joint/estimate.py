@@ -75,8 +75,8 @@ numba kernel (one pass over the photons, parallel over chunks).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numba as nb
 import numpy as np
@@ -187,11 +187,11 @@ class CompressedSet:
     dt: np.ndarray = field(repr=False, default=None)
     direction: np.ndarray | None = None
 
-    def with_weights(self, w_input_order: np.ndarray, m: int) -> "CompressedSet":
+    def with_weights(self, w_input_order: np.ndarray, m: int) -> CompressedSet:
         w = np.ascontiguousarray(np.asarray(w_input_order, float)[self.order])
         mom = _chunk_moments(self.frac, self.dt, w, self.off, m, 2)
         ext = _chunk_moments(self.frac, self.dt, w, self.off, 2 * m, 0)[:, 0, :]
-        out = CompressedSet(**{**self.__dict__})
+        out = CompressedSet(**self.__dict__)
         out.moments, out.moments0_ext, out.total = mom, ext, float(w.sum())
         return out
 
@@ -249,7 +249,11 @@ class Prior:
 
     def terms(self, theta):
         """(log prior, gradient, Hessian) in the elements."""
-        from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
+        from xnav.orbit.elements import (
+            Elements,
+            elements_to_state,
+            jacobian_elements_to_state,
+        )
 
         el = Elements.from_array(theta)
         r, v = elements_to_state(el)
@@ -406,23 +410,22 @@ class JointProblem:
             if q1 <= 0:
                 out[name] = 1.0
                 continue
-
-            def csum(k):
-                k = np.asarray(k)
-                res = np.where(k == 0, N + 0j, 0j)
-                pos = k > 0
-                res = np.where(pos, C2[np.clip(k - 1, 0, 2 * m - 1)], res)
-                neg = k < 0
-                res = np.where(neg, np.conj(C2[np.clip(-k - 1, 0, 2 * m - 1)]), res)
-                return res
-
             mm = np.arange(1, m + 1)
             kp = mm[:, None] + mm[None, :]
             km = mm[:, None] - mm[None, :]
-            tot = 0.5 * np.real(np.outer(beta, beta) * csum(kp)
-                                + np.outer(beta, np.conj(beta)) * csum(km)).sum()
+            tot = 0.5 * np.real(np.outer(beta, beta) * _harmonic_sum(C2, N, kp)
+                                + np.outer(beta, np.conj(beta)) * _harmonic_sum(C2, N, km)).sum()
             out[name] = float(2.0 * (tot / N) / q1)
         return out
+
+
+def _harmonic_sum(C, N, k):
+    """sum_i exp(2 pi i k phi_i) for integer arrays k in [-K, K]: C_k, N, conj(C_-k)."""
+    k = np.asarray(k)
+    top = C.size - 1
+    res = np.where(k == 0, N + 0j, 0j)
+    res = np.where(k > 0, C[np.clip(k - 1, 0, top)], res)
+    return np.where(k < 0, np.conj(C[np.clip(-k - 1, 0, top)]), res)
 
 
 def _abc(phi, h):
@@ -559,7 +562,11 @@ def joint_fit(problem: JointProblem, theta0, *, max_iter: int = MAX_ITER,
         status, message = 3, ("stopped at a point where the statistic is not a maximum "
                               "along every direction (flat weak axis): add a prior or a pulsar")
     cov_curv, cov, kap = covariances(problem, ev)
-    from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
+    from xnav.orbit.elements import (
+        Elements,
+        elements_to_state,
+        jacobian_elements_to_state,
+    )
 
     el = Elements.from_array(theta)
     r, v = elements_to_state(el)
