@@ -306,8 +306,8 @@ def summarise(results: list) -> dict:
     if not ok:
         return out
     err = np.array([r["state_error"] for r in ok], float)
-    c6 = np.array([r["chi2_state"] for r in ok])
-    c3 = np.array([r["chi2_position"] for r in ok])
+    c6 = np.array([float(r["chi2_state"]) for r in ok])    # JSON keeps inf as "inf"
+    c3 = np.array([float(r["chi2_position"]) for r in ok])
     n = len(ok)
     cov = {}
     for k in COVERAGE_LEVELS:
@@ -340,9 +340,9 @@ def _coverage_of(rs: list):
     if not rs:
         return None
     q6, q3 = coverage_quantiles(6), coverage_quantiles(3)
-    c6 = np.array([r["chi2_state"] for r in rs])
-    c3 = np.array([r["chi2_position"] for r in rs])
-    z = np.array([r["element_error_over_sigma"] for r in rs])
+    c6 = np.array([float(r["chi2_state"]) for r in rs])    # JSON keeps inf as "inf"
+    c3 = np.array([float(r["chi2_position"]) for r in rs])
+    z = np.array([[float(x) for x in r["element_error_over_sigma"]] for r in rs])
     return {"n": len(rs), "n_converged": int(sum(bool(r["success"]) for r in rs)),
             "coverage": {str(k): {"state_6d": float(np.mean(c6 <= q6[k])),
                                   "position_3d": float(np.mean(c3 <= q3[k])),
@@ -386,7 +386,8 @@ def plot_summary(results: list, path) -> None:
     from scipy.stats import chi2
 
     ok = [r for r in results if r.get("success")]
-    c6 = np.array([r["chi2_state"] for r in ok])
+    c6 = np.array([float(r["chi2_state"]) for r in ok])
+    c6 = c6[np.isfinite(c6)]
     fig, ax = plt.subplots(figsize=(6, 4))
     if c6.size:
         hi = max(25.0, float(np.percentile(c6, 99)))
