@@ -147,3 +147,13 @@ def test_a_failing_seed_is_recorded_not_fatal(tmp_path):
     assert r["success"] is False and r["status"] == -1 and "NOSUCH" in r["message"]
     assert cp.finished_seeds(tmp_path) == {7}
     assert cp.summarise(cp.load_results(tmp_path))["n_converged"] == 0
+
+
+def test_summary_reads_infinite_chi2_written_as_text():
+    r = {"success": True, "state_error": [1.0] * 6, "state_covariance": np.eye(6).tolist(),
+         "chi2_state": "inf", "chi2_position": "inf",
+         "sepo": {"success": False, "chi2_state": "inf", "chi2_position": "inf",
+                  "element_error_over_sigma": ["nan"] * 6}}
+    s = cp.summarise([r, {**r, "chi2_state": 1.0, "chi2_position": 1.0}])
+    assert s["coverage"]["1"]["state_6d"] == 0.5
+    assert s["one_at_a_time"]["coverage"]["3"]["state_6d"] == 0.0
