@@ -16,7 +16,6 @@ against the naive photon-level path timed in the same run.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 import time

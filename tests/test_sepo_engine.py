@@ -5,7 +5,6 @@ bound is chosen for it). The candidates are the grid's extreme orbits (the large
 delay differences), evaluated around a reference offset from them.
 """
 
-import math
 
 import numpy as np
 import pytest

@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 
 from xnav.cli.common import atomic_output
-from xnav.sepo.scan import ELEMENTS
 
 LABELS = {"a": r"$\Delta a$ (m)", "e": r"$\Delta e$", "i": r"$\Delta i$ (deg)",
           "raan": r"$\Delta\Omega$ (deg)", "argp": r"$\Delta\omega$ (deg)", "M": r"$\Delta M$ (deg)"}

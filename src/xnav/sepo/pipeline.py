@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from xnav.constants import C_M_S
 from xnav.errors import XnavError
 from xnav.sepo.config import NavigationConfig, check_files
 from xnav.sepo.engine import DelayGeometry, SignificanceEngine
