@@ -514,6 +514,10 @@ def joint_fit(problem: JointProblem, theta0, *, max_iter: int = MAX_ITER,
               tol_sigma: float = STEP_TOL_SIGMA, lam0: float = 1e-3) -> JointResult:
     """Levenberg-Marquardt ascent of L = S/2 (+ log prior) from ``theta0``.
 
+    ``theta0``: the prior's elements, or the paper's scans' estimate
+    (``xnav.sepo`` ``NavigationOutcome.estimate``); it must lie inside the statistic's
+    peak (a delay error well below a pulse width: ~1e2 km for the Crab).
+
     Converged when an accepted Newton step is shorter than ``tol_sigma`` sigma in the
     metric of the curvature (``sqrt(d^T F d) < tol_sigma``, F = -Hessian of L).
     A fit that stops for another reason returns ``success=False`` and says why.
