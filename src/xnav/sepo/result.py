@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
 from xnav.sepo.scan import DISPLAY, ELEMENTS
 
 RESULT_VERSION = 1
@@ -26,19 +27,13 @@ def display(el) -> dict:
 
 def state_and_errors(elements, sigma):
     """State (r m, v m/s) at t0 and its 1-sigma errors and covariance from element errors."""
-    try:
-        from xnav.orbit.elements import Elements, elements_to_state, jacobian_elements_to_state
-
-        el = Elements.from_array(elements)
-        r, v = elements_to_state(el)
-        J = jacobian_elements_to_state(el)
-    except ImportError:  # pragma: no cover - the orbit package is part of xnav
-        from xnav.sepo.kepler import elements_to_state, jacobian_elements_to_state
-
-        r, v = elements_to_state(elements)
-        J = jacobian_elements_to_state(elements)
-    s = np.nan_to_num(np.asarray(sigma, dtype=np.float64), nan=0.0)
-    cov = J @ np.diag(s ** 2) @ J.T
+    el = Elements.from_array(elements)
+    r, v = elements_to_state(el)
+    J = jacobian_elements_to_state(el)
+    # An element whose error is unknown (its fit failed: NaN) makes every state error it
+    # feeds unknown too; it is never silently counted as zero.
+    s = np.asarray(sigma, dtype=np.float64)
+    cov = (J * s ** 2) @ J.T
     return np.asarray(r), np.asarray(v), np.sqrt(np.diag(cov)), cov
 
 
