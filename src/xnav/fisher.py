@@ -82,7 +82,7 @@ def fisher_matrix(g: np.ndarray, dt: np.ndarray, frequency: float, q: float,
     """
     g = np.asarray(g, float)
     dt = np.asarray(dt, float)
-    cols = [f * g for f in [frequency]][0]
+    cols = frequency * g
     if phase_offset:
         cols = np.column_stack([np.ones(g.shape[0]), cols])
     return q * np.einsum("np,nq,n->pq", cols, cols, dt)
@@ -104,23 +104,7 @@ class CramerRaoBound:
 
 def cramer_rao(fisher: np.ndarray, phase_offset: bool = True) -> CramerRaoBound:
     """Joint and one-at-a-time bounds from :func:`fisher_matrix` output."""
-    fisher = np.asarray(fisher, float)
-    k = 1 if phase_offset else 0
-    # Scale to unit diagonal before inverting: elements differ by 10 orders of magnitude.
-    d = np.sqrt(np.diag(fisher))
-    if np.any(d == 0):
-        raise ValueError("a parameter has zero information (no exposure, or no lever arm)")
-    w, vec = np.linalg.eigh(fisher / np.outer(d, d))
-    null = w <= 1e-12 * w.max()
-    cov_full = (vec[:, ~null] / w[~null]) @ vec[:, ~null].T / np.outer(d, d)
-    # A direction the photons cannot constrain at all (e.g. a delay partial that is
-    # constant in time, degenerate with the phase offset) gets an infinite variance,
-    # never the finite number a pseudo-inverse would quote.
-    unconstrained = (vec[:, null] ** 2).sum(axis=1) > 1e-12
-    cov_full[unconstrained, :] = np.inf
-    cov_full[:, unconstrained] = np.inf
-    one = 1.0 / d[k:]
-    return CramerRaoBound(fisher, cov_full[k:, k:], one, phase_offset)
+    return marginal_bound(fisher, 1 if phase_offset else 0)
 
 
 def principal_axes(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -139,12 +123,16 @@ def marginal_bound(fisher: np.ndarray, n_nuisance: int = 1) -> CramerRaoBound:
     """
     fisher = np.asarray(fisher, float)
     k = int(n_nuisance)
+    # Scale to unit diagonal before inverting: elements differ by 10 orders of magnitude.
     d = np.sqrt(np.diag(fisher))
     if np.any(d == 0):
         raise ValueError("a parameter has zero information (no exposure, or no lever arm)")
     w, vec = np.linalg.eigh(fisher / np.outer(d, d))
     null = w <= 1e-12 * w.max()
     cov_full = (vec[:, ~null] / w[~null]) @ vec[:, ~null].T / np.outer(d, d)
+    # A direction the photons cannot constrain at all (e.g. a delay partial that is
+    # constant in time, degenerate with the phase offset) gets an infinite variance,
+    # never the finite number a pseudo-inverse would quote.
     unconstrained = (vec[:, null] ** 2).sum(axis=1) > 1e-12
     cov_full[unconstrained, :] = np.inf
     cov_full[:, unconstrained] = np.inf
