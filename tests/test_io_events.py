@@ -338,3 +338,22 @@ def test_write_errors_leave_nothing(tmp_path, nicer_events):
         write_events(out, ev, template=small)
     assert not out.exists()
     assert {p.name for p in tmp_path.iterdir()} == {"other.fits", "small.fits"}  # no temp files
+
+
+def test_in_gti_matches_brute_force_for_sorted_and_unsorted_events():
+    """The sorted fast path and the general path agree with a direct interval test."""
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        n = int(rng.integers(0, 50))
+        t = np.sort(rng.uniform(0, 100, n))
+        k = int(rng.integers(1, 6))
+        g = np.sort(rng.uniform(0, 100, 2 * k)).reshape(k, 2)
+        if n and rng.random() < 0.3:  # events exactly on GTI edges are inside
+            g[0, 0], g[-1, 1] = t[0], t[-1]
+        ref = np.array([np.any((x >= g[:, 0]) & (x <= g[:, 1])) for x in t], dtype=bool)
+        ev = EventList(0, t, g, {}, {}, "x", np.arange(n))
+        assert np.array_equal(ev.in_gti(), ref)
+        rev = EventList(0, t[::-1].copy(), g, {}, {}, "x", np.arange(n))
+        assert np.array_equal(rev.in_gti(), ref[::-1])
+        kept = ev.apply_gti()
+        assert np.array_equal(kept.t, t[ref])

@@ -25,7 +25,7 @@ template's HDUs back with replaced columns.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -126,14 +126,26 @@ class EventList:
         g = merge_gti(self.gti)
         if g.size == 0:
             return np.zeros(self.t.size, dtype=bool)
-        i = np.searchsorted(g[:, 0], self.t, side="right") - 1
+        t = self.t
+        if t.size > 1 and bool(np.all(t[1:] >= t[:-1])):
+            # Time-ordered events (as read_events returns them): O(K log N) searches for
+            # the K merged, disjoint GTIs and one pass to paint the mask.
+            edges = np.zeros(t.size + 1, dtype=np.int8)
+            np.add.at(edges, np.searchsorted(t, g[:, 0], side="left"), 1)
+            np.add.at(edges, np.searchsorted(t, g[:, 1], side="right"), -1)
+            return np.cumsum(edges[:-1], dtype=np.int8) > 0
+        i = np.searchsorted(g[:, 0], t, side="right") - 1
         ok = i >= 0
         ic = np.clip(i, 0, None)
-        return ok & (self.t <= g[ic, 1])
+        return ok & (t <= g[ic, 1])
 
     def apply_gti(self) -> "EventList":
-        """A new EventList with only the events inside the GTIs."""
-        return self.select(self.in_gti())
+        """A new EventList with only the events inside the GTIs (arrays shared, not
+        copied, when every event is inside)."""
+        mask = self.in_gti()
+        if bool(mask.all()):
+            return replace(self, meta=dict(self.meta))
+        return self.select(mask)
 
 
 def merge_gti(gti: np.ndarray) -> np.ndarray:
@@ -227,7 +239,7 @@ def read_events(path, *, apply_gti: bool = True, require_local: bool = False,
         where = f"extension {ev.name}"
         tref = time_reference(path, ev.header, prim, where)
         tcol = find_column(ev.columns, ["TIME"])
-        raw = _native(ev.data[tcol]).astype(np.float64)
+        raw = _native(ev.data[tcol]).astype(np.float64, copy=False)
         if raw.ndim != 1:
             raise XnavError(f"{path}: {where}: the TIME column is not a scalar column")
         if not np.all(np.isfinite(raw)):
