@@ -62,6 +62,12 @@ PROFILES = {
 }
 #: the paper's Table 6: 3-sigma a error (m) for the double-peaked profile widened by 0..10 %
 PAPER_WIDENED_3SIGMA_M = {0.0: 24.96, 1.0: 25.12, 5.0: 26.12, 10.0: 27.15}
+#: the paper's chi2_min (captions of its Figs. A1 and A2, ~6 days of LE). Its widened
+#: series starts from its own double-peaked profile (6.40e6), not from B1821-24 (7.09e6);
+#: ours widens the B1821-24 template (double-peaked, duty cycle 0.16).
+PAPER_CHI2_MIN = {"b1821-24": 7.09e6, "b1509-58": 1.00e6, "j1811-1925": 7.22e5,
+                  "sinusoid": 5.05e5, "double+0%": 6.40e6, "b1821-24+1%": 6.33e6,
+                  "b1821-24+5%": 6.06e6, "b1821-24+10%": 5.75e6}
 
 
 def default_a_grid(hours: float) -> tuple[float, float]:
@@ -182,18 +188,33 @@ def summarise(runs: list[dict], profiles: list[str]) -> str:
                     f"{np.mean(opt) if ok else math.nan:>+10.1f}{s3:>10.1f}{scat:>11.1f}"
                     f"{boot:>9.1f}{len(ok):>3}/{len(rr)}")
     out = [head, *rows]
+    chi2 = {p: np.mean([r["chi2_opt"] for r in runs if r["profile"] == p and r["fit_ok"]])
+            for p in err3}
+    if "b1821-24" in chi2 and len(chi2) > 1:
+        ref = {p: ("b1821-24" if "+" not in p else "double+0%") for p in chi2}
+        out.append("chi2 at the optimum relative to b1821-24 (paper's chi2_min ratio): " + ", ".join(
+            f"{p} {chi2[p] / chi2['b1821-24']:.3f} ({PAPER_CHI2_MIN[p] / PAPER_CHI2_MIN[ref[p]]:.3f})"
+            for p in chi2 if p != "b1821-24"))
     base = [p for p in ("b1821-24", "b1509-58", "j1811-1925", "sinusoid") if p in err3]
     if len(base) >= 2:
         best = min(base, key=lambda p: err3[p])
         out.append(f"smallest 3-sigma error (recipe) among {', '.join(base)}: {best} "
                    f"({'narrow profile, as the paper' if best == 'b1821-24' else 'NOT the narrow profile'})")
     if "b1821-24" in err3:
+        fwhm = {p: np.mean([r["fwhm_m"] for r in runs if r["profile"] == p and r["fit_ok"]])
+                for p in err3}
         for w in (1.0, 5.0, 10.0):
             p = f"b1821-24+{w:g}%"
             if p in err3:
                 ours = 100 * (err3[p] / err3["b1821-24"] - 1)
                 paper = 100 * (PAPER_WIDENED_3SIGMA_M[w] / PAPER_WIDENED_3SIGMA_M[0.0] - 1)
-                out.append(f"widened +{w:g} %: 3-sigma error {ours:+.1f} % (paper {paper:+.1f} %)")
+                # paired per seed (same seed: same exposure and photon draws)
+                pair = [100 * (a["sigma_m"] / b["sigma_m"] - 1) for a in runs for b in runs
+                        if a["profile"] == p and b["profile"] == "b1821-24"
+                        and a["seed"] == b["seed"] and a["fit_ok"] and b["fit_ok"]]
+                out.append(f"widened +{w:g} %: 3-sigma error {ours:+.1f} % (paper {paper:+.1f} %); "
+                           f"per seed {', '.join(f'{x:+.0f}' for x in pair)} %; "
+                           f"FWHM {100 * (fwhm[p] / fwhm['b1821-24'] - 1):+.1f} %")
     return "\n".join(out)
 
 
@@ -208,7 +229,15 @@ def main(argv=None):
     p.add_argument("--profiles", default=",".join(PROFILES),
                    help=f"comma-separated, from {', '.join(PROFILES)}")
     p.add_argument("--json", help="also write every run (scans included) to this JSON file")
+    p.add_argument("--from-json", help="only print the table of a JSON file written by --json")
     args = p.parse_args(argv)
+    if args.from_json:
+        d = json.loads(Path(args.from_json).read_text())
+        seen = list(dict.fromkeys(r["profile"] for r in d["runs"]))
+        print(f"{d['hours']:g} h, a grid +-{d['a_half_m']:g} m step {d['a_step_m']:g} m, "
+              f"{len({r['seed'] for r in d['runs']})} seeds")
+        print(summarise(d["runs"], seen))
+        return 0
     profiles = [s.strip() for s in args.profiles.split(",") if s.strip()]
     bad = [s for s in profiles if s not in PROFILES]
     if bad:
