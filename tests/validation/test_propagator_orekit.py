@@ -48,26 +48,27 @@ def leo_state(alt=550e3):
 @pytest.fixture(scope="module")
 def ore(orekit):
     ns = types.SimpleNamespace()
-    from org.hipparchus.geometry.euclidean.threed import Vector3D
-    from org.hipparchus.ode.nonstiff import DormandPrince853Integrator
-    from org.orekit.bodies import CelestialBodyFactory, OneAxisEllipsoid
-    from org.orekit.forces.drag import DragForce, IsotropicDrag
-    from org.orekit.forces.gravity import (HolmesFeatherstoneAttractionModel,
+    from org.hipparchus.geometry.euclidean.threed import Vector3D  # noqa: F401
+    from org.hipparchus.ode.nonstiff import DormandPrince853Integrator  # noqa: F401
+    from org.orekit.bodies import CelestialBodyFactory, OneAxisEllipsoid  # noqa: F401
+    from org.orekit.forces.drag import DragForce, IsotropicDrag  # noqa: F401
+    from org.orekit.forces.gravity import (HolmesFeatherstoneAttractionModel,  # noqa: F401
                                            ThirdBodyAttraction)
-    from org.orekit.forces.gravity.potential import GravityFieldFactory
-    from org.orekit.forces.radiation import (IsotropicRadiationSingleCoefficient,
+    from org.orekit.forces.gravity.potential import GravityFieldFactory  # noqa: F401
+    from org.orekit.forces.radiation import (IsotropicRadiationSingleCoefficient,  # noqa: F401
                                              SolarRadiationPressure)
-    from org.orekit.frames import FramesFactory
-    from org.orekit.models.earth.atmosphere import NRLMSISE00, HarrisPriester
-    from org.orekit.models.earth.atmosphere.data import CssiSpaceWeatherData
-    from org.orekit.orbits import CartesianOrbit, OrbitType
-    from org.orekit.propagation import SpacecraftState
-    from org.orekit.propagation.numerical import NumericalPropagator
-    from org.orekit.time import AbsoluteDate, TimeScalesFactory
-    from org.orekit.utils import Constants, IERSConventions, PVCoordinates
+    from org.orekit.frames import FramesFactory  # noqa: F401
+    from org.orekit.models.earth.atmosphere import NRLMSISE00, HarrisPriester  # noqa: F401
+    from org.orekit.models.earth.atmosphere.data import CssiSpaceWeatherData  # noqa: F401
+    from org.orekit.orbits import CartesianOrbit, OrbitType  # noqa: F401
+    from org.orekit.propagation import SpacecraftState  # noqa: F401
+    from org.orekit.propagation.numerical import NumericalPropagator  # noqa: F401
+    from org.orekit.time import AbsoluteDate, TimeScalesFactory  # noqa: F401
+    from org.orekit.utils import Constants, IERSConventions, PVCoordinates  # noqa: F401
 
+    # every Orekit class imported above goes into the namespace the tests use
     for k, v in list(locals().items()):
-        if k not in ("ns", "data"):
+        if k not in ("ns", "orekit"):
             setattr(ns, k, v)
     ns.tt = TimeScalesFactory.getTT()
     ns.gcrf = FramesFactory.getGCRF()
