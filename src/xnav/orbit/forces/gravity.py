@@ -222,6 +222,19 @@ def accel_itrs_many(r, gm, radius, C, S, nmax, mmax):
 
 
 @njit(cache=True, fastmath=_FM)
+def _gradient_tensor(k, gpp, gpm, gpz, gmm, gmz):
+    """The symmetric 3x3 gradient from the five complex second-derivative sums (scale k)."""
+    G = np.empty((3, 3))
+    G[0, 0] = k * 0.25 * (gpp.real + 2.0 * gpm.real + gmm.real)
+    G[1, 1] = k * -0.25 * (gpp.real - 2.0 * gpm.real + gmm.real)
+    G[2, 2] = k * -gpm.real
+    G[0, 1] = G[1, 0] = k * 0.25 * (gpp.imag - gmm.imag)
+    G[0, 2] = G[2, 0] = k * 0.5 * (gpz.real + gmz.real)
+    G[1, 2] = G[2, 1] = k * 0.5 * (gpz.imag - gmz.imag)
+    return G
+
+
+@njit(cache=True, fastmath=_FM)
 def accel_and_gradient_itrs(r, gm, radius, C, S, nmax, mmax):
     """Acceleration (3,) m/s^2 and its gradient d a_i / d r_j (3, 3) in 1/s^2, ITRS.
 
@@ -272,15 +285,7 @@ def accel_and_gradient_itrs(r, gm, radius, C, S, nmax, mmax):
                     * complex(V[n + 2, 2], -W[n + 2, 2])
                 gmz += cs * (q2 * isq[2] * (n + 1) * sq[n + 2] * sq[n + 3]) \
                     * complex(V[n + 2, 1], -W[n + 2, 1])
-    k = gm / (radius * radius * radius)
-    G = np.empty((3, 3))
-    G[0, 0] = k * 0.25 * (gpp.real + 2.0 * gpm.real + gmm.real)
-    G[1, 1] = k * -0.25 * (gpp.real - 2.0 * gpm.real + gmm.real)
-    G[2, 2] = k * -gpm.real
-    G[0, 1] = G[1, 0] = k * 0.25 * (gpp.imag - gmm.imag)
-    G[0, 2] = G[2, 0] = k * 0.5 * (gpz.real + gmz.real)
-    G[1, 2] = G[2, 1] = k * 0.5 * (gpz.imag - gmz.imag)
-    return acc, G
+    return acc, _gradient_tensor(gm / (radius * radius * radius), gpp, gpm, gpz, gmm, gmz)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -462,15 +467,7 @@ def accel_and_gradient_itrs_prepared(r, gm, radius, K, KG, nmax, mmax):
             gpz += kpz[m] * complex(Vn[m + 1], Wn[m + 1])
             gmm += kmm[m] * complex(Vn[m - 2], Wn[m - 2])
             gmz += kmz[m] * complex(Vn[m - 1], Wn[m - 1])
-    f = gm / (radius * radius * radius)
-    G = np.empty((3, 3))
-    G[0, 0] = f * 0.25 * (gpp.real + 2.0 * gpm.real + gmm.real)
-    G[1, 1] = f * -0.25 * (gpp.real - 2.0 * gpm.real + gmm.real)
-    G[2, 2] = f * -gpm.real
-    G[0, 1] = G[1, 0] = f * 0.25 * (gpp.imag - gmm.imag)
-    G[0, 2] = G[2, 0] = f * 0.5 * (gpz.real + gmz.real)
-    G[1, 2] = G[2, 1] = f * 0.5 * (gpz.imag - gmz.imag)
-    return acc, G
+    return acc, _gradient_tensor(gm / (radius * radius * radius), gpp, gpm, gpz, gmm, gmz)
 
 
 # ----------------------------------------------------------------------------- field
