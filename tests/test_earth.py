@@ -45,6 +45,7 @@ def test_outside_prepared_span_refused():
         eo.gcrs_to_itrs_matrix(np.array([10 * 86400.0]))
 
 
+@pytest.mark.filterwarnings("ignore:ERFA function:erfa.ErfaWarning")  # ERFA on year 2105
 def test_outside_iers_tables_refused():
     with pytest.raises(XnavError, match="IERS"):
         EarthOrientation(90000, 0.0, 3600.0)  # year 2105
