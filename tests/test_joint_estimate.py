@@ -142,3 +142,34 @@ def test_sets_sharing_a_group_add_coherently(world):
              for h in halves]
     diff = problem(apart).evaluate(ref).value - whole.value
     assert 0.0 < diff < 8.0 + 4 * 2.83, diff
+
+
+def test_streaming_compression_matches_in_memory(world):
+    """The streaming path (blocks of whole chunks, phases computed per block) keeps the
+    same chunks and moments as the in-memory path: only the summation order differs."""
+    _, _, sets = world
+    stat = est.JointStatistic("z2", n_harmonics=4)
+    s = sets[0]
+    full = est.compress(s, stat, 10.0)
+    seen = []
+
+    def phase_of(tb):
+        seen.append(tb.size)
+        return np.interp(tb, s.t, s.phase)      # s.t is sorted: exactly s.phase
+
+    stream = est.compress(est.PhotonSet(s.t, None, s.reference, s.u, s.frequency, s.mjdref,
+                                        s.name), stat, 10.0, keep_photons=False,
+                          phase_of=phase_of, block=s.t.size // 7)
+    assert len(seen) >= 7 and sum(seen) == s.t.size
+    assert stream.frac is None and stream.total == full.total
+    np.testing.assert_array_equal(stream.t_centre, full.t_centre)
+    np.testing.assert_allclose(stream.moments, full.moments, rtol=0, atol=1e-9 * np.abs(full.moments).max())
+    np.testing.assert_allclose(stream.moments0_ext, full.moments0_ext, rtol=0,
+                               atol=1e-9 * np.abs(full.moments0_ext).max())
+    with pytest.raises(XnavError, match="streaming"):
+        stream.with_weights(np.ones(s.t.size), 4)
+    # unsorted input falls back to the in-memory path with the same answer
+    rev = np.arange(s.t.size)[::-1]
+    back = est.compress(est.PhotonSet(s.t[rev], s.phase[rev], s.reference, s.u, s.frequency,
+                                      s.mjdref, s.name), stat, 10.0, keep_photons=False)
+    np.testing.assert_allclose(back.moments, full.moments, rtol=0, atol=1e-9 * np.abs(full.moments).max())

@@ -31,6 +31,7 @@ import math
 import os
 import tempfile
 import time as _time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,6 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
     from xnav.simulate.scenario import run_scenario, scenario_from_tables
     from xnav.solar_system import Ephemeris
     from xnav.time import tt_to_tdb
-    from xnav.timing.barycentric import spacecraft_to_tdb
     from xnav.trajectory import Trajectory
 
     clock = _time.perf_counter()
@@ -107,6 +107,8 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
             return np.asarray(model.frequency(mjdref, tt_to_tdb(mjdref, np.asarray(t, float))),
                               float).reshape(-1)
 
+        stat = est.JointStatistic(settings["statistic"], int(settings["n_harmonics"]),
+                                  int(settings["n_bins"]))
         sets = []
         n_events = {}
         for inst in scn.instruments:
@@ -118,19 +120,20 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
             n_events[inst.name] = int(t_ev.size)
             if t_ev.size == 0:
                 continue
-            tdb = spacecraft_to_tdb(t_ev, mjdref, ref_traj, model, eph)
-            _, frac = model.phase(mjdref, tdb)
-            sets.append(est.PhotonSet(t_ev, frac, ref_traj, u, freq, mjdref, inst.name,
-                                      direction=np.asarray(truth["pulsar"]["direction_icrs"])))
+            # phased with the prior orbit block by block while compressing (streaming:
+            # 1.6e8 photons need their times, 1.3 GB, and no other per-photon array)
+            ps = est.PhotonSet(t_ev, None, ref_traj, u, freq, mjdref, inst.name,
+                               direction=np.asarray(truth["pulsar"]["direction_icrs"]))
+            sets.append(est.compress(ps, stat, float(settings["chunk_s"]), keep_photons=False,
+                                     phase_of=partial(_reference_phase, mjdref=mjdref,
+                                                      traj=ref_traj, model=model, eph=eph)))
+            del ev, t_ev, ps
         sepo = None
         if settings.get("sepo"):
             sepo = _sepo_one_at_a_time(tmp, scn, prior_el, fm, truth_el, truth_state)
     if not sets:
         raise XnavError(f"{source}: seed {seed}: no events in any instrument")
-    stat = est.JointStatistic(settings["statistic"], int(settings["n_harmonics"]),
-                              int(settings["n_bins"]))
-    cs = [est.compress(s, stat, float(settings["chunk_s"])) for s in sets]
-    del sets  # the photons themselves are no longer needed (only their chunk moments)
+    cs = sets
     prior = est.Prior(prior_state, c_prior)
     prob = est.JointProblem(cs, stat, mjdref, te, force=force, prior=prior)
     res = est.joint_fit(prob, prior_el, max_iter=int(settings["max_iter"]))
@@ -160,6 +163,14 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
     with atomic_output(path) as tmp:
         Path(tmp).write_text(json.dumps(_plain(out), indent=1))
     return out
+
+
+def _reference_phase(tb, *, mjdref, traj, model, eph):
+    """Pulse phase (cycles, fractional) of on-board TT times with the reference orbit."""
+    from xnav.timing.barycentric import spacecraft_to_tdb
+
+    _, frac = model.phase(mjdref, spacecraft_to_tdb(tb, mjdref, traj, model, eph))
+    return frac
 
 
 def _sepo_one_at_a_time(folder, scn, prior_el, force_model, truth_el, truth_state) -> dict:

@@ -134,7 +134,7 @@ class PhotonSet:
     """
 
     t: np.ndarray
-    phase: np.ndarray
+    phase: np.ndarray | None      # None: compress(..., phase_of=...) computes them
     reference: object
     u: Callable
     frequency: Callable
@@ -165,9 +165,41 @@ def _chunk_moments(phase, dt, w, off, m_max, p_max):
     return s
 
 
+@nb.njit(parallel=True, cache=True)
+def _chunk_moments_unit(t, phase, tc, off, m_max):
+    """Unit weights, both moment sets in one pass: ``S_pjm`` (p <= 2, m <= m_max) and the
+    p = 0 sums up to ``2 m_max`` (for kappa); ``dt`` formed on the fly from ``t`` and the
+    chunk centres ``tc`` (no per-photon temporary)."""
+    nchunk = off.size - 1
+    s = np.zeros((nchunk, 3, m_max), dtype=np.complex128)
+    e = np.zeros((nchunk, 2 * m_max), dtype=np.complex128)
+    for j in nb.prange(nchunk):
+        c = tc[j]
+        for i in range(off[j], off[j + 1]):
+            x = phase[i]
+            z = np.exp(1j * TWO_PI * (x - np.floor(x)))
+            d = t[i] - c
+            d2 = d * d
+            zm = 1.0 + 0.0j
+            for m in range(m_max):
+                zm = zm * z
+                s[j, 0, m] += zm
+                s[j, 1, m] += zm * d
+                s[j, 2, m] += zm * d2
+                e[j, m] += zm
+            for m in range(m_max, 2 * m_max):
+                zm = zm * z
+                e[j, m] += zm
+    return s, e
+
+
 @dataclass
 class CompressedSet:
-    """Per-chunk moments of one photon set, with the reference delay at the chunk nodes."""
+    """Per-chunk moments of one photon set, with the reference delay at the chunk nodes.
+
+    ``order``/``off``/``frac``/``dt`` keep the photons for the bootstrap; they are None when
+    the set was compressed in streaming mode (``keep_photons=False``).
+    """
 
     name: str
     group: str
@@ -188,6 +220,9 @@ class CompressedSet:
     direction: np.ndarray | None = None
 
     def with_weights(self, w_input_order: np.ndarray, m: int) -> CompressedSet:
+        if self.frac is None:
+            raise XnavError(f"{self.name}: compressed without keeping the photons "
+                            "(streaming mode); compress with keep_photons=True to bootstrap")
         w = np.ascontiguousarray(np.asarray(w_input_order, float)[self.order])
         mom = _chunk_moments(self.frac, self.dt, w, self.off, m, 2)
         ext = _chunk_moments(self.frac, self.dt, w, self.off, 2 * m, 0)[:, 0, :]
@@ -196,20 +231,73 @@ class CompressedSet:
         return out
 
 
+#: Photons per block of the streaming compression (about 40 MB per float64 temporary).
+STREAM_BLOCK = 5_000_000
+
+
+def _is_sorted(t: np.ndarray, block: int = STREAM_BLOCK) -> bool:
+    """Non-decreasing, checked block by block (no N-sized temporary)."""
+    n = t.size
+    for i in range(0, n, block):
+        j = min(n, i + block + 1)
+        if np.any(t[i + 1:j] < t[i:j - 1]):
+            return False
+    return True
+
+
+def _chunk_offsets_sorted(t: np.ndarray, chunk_s: float) -> np.ndarray:
+    """Chunk boundaries of sorted times on the grid ``t[0] + k chunk_s`` (empty cells
+    dropped): the same chunks as ``floor((t - t[0]) / chunk_s)``, without an N-sized array."""
+    t0 = float(t[0])
+    ncell = int(math.floor((float(t[-1]) - t0) / chunk_s)) + 1
+    edges = t0 + chunk_s * np.arange(1, ncell)
+    cut = np.searchsorted(t, edges, side="left")
+    off = np.unique(np.concatenate([[0], cut, [t.size]])).astype(np.int64)
+    return off
+
+
+def _chunk_geometry(ps: PhotonSet, tc: np.ndarray, h: np.ndarray):
+    nodes = np.stack([tc - h, tc, tc + h], axis=1)
+    flat = nodes.ravel()
+    u = np.asarray(ps.u(flat), float).reshape(-1, 3)
+    f = np.asarray(ps.frequency(flat), float).reshape(-1)
+    fu = (f[:, None] * u).reshape(-1, 3, 3)
+    r_ref, _ = ps.reference.interpolate(flat, mjdref=ps.mjdref)
+    tau_ref = np.einsum("ni,ni->n", r_ref, fu.reshape(-1, 3)).reshape(-1, 3)
+    return nodes, fu, tau_ref
+
+
 def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK_S,
-             weights: np.ndarray | None = None) -> CompressedSet:
-    """Cut the photons into chunks of ``chunk_s`` s and keep their moments."""
+             weights: np.ndarray | None = None, *, keep_photons: bool = True,
+             phase_of: Callable | None = None, block: int = STREAM_BLOCK) -> CompressedSet:
+    """Cut the photons into chunks of ``chunk_s`` s and keep their moments.
+
+    ``keep_photons=False`` (unit weights, time-sorted photons) streams: the photons are
+    visited in blocks of ``block`` whole chunks and only the chunk moments are kept, so
+    the memory is that of ``ps.t`` plus a few blocks (1.6e8 photons: 1.3 GB for the times
+    instead of ~15 GB). With ``phase_of`` (a function of a block of TT times returning
+    their reference phases, e.g. barycentric correction + pulsar model) ``ps.phase`` may
+    be None and the phases are computed block by block too. The moments are identical to
+    the in-memory path's up to summation order (float64 rounding, ~1e-15 relative).
+    """
     t = np.asarray(ps.t, float)
     if t.size == 0:
         raise XnavError(f"{ps.name}: no photons")
     if not chunk_s > 0:
         raise XnavError(f"chunk length {chunk_s} s must be positive")
+    if ps.phase is None and phase_of is None:
+        raise XnavError(f"{ps.name}: photon set without phases: give phase_of")
+    streaming = (not keep_photons and weights is None and _is_sorted(t))
+    if streaming:
+        return _compress_stream(ps, stat, t, float(chunk_s), phase_of, int(block))
     order = np.argsort(t, kind="stable")
     t = t[order]
-    frac = np.asarray(ps.phase, float)[order]
+    frac = (np.asarray(ps.phase, float)[order] if ps.phase is not None
+            else np.asarray(phase_of(t), float))
     frac = frac - np.floor(frac)
     ids = np.floor((t - t[0]) / chunk_s).astype(np.int64)
     off = np.concatenate([[0], np.nonzero(np.diff(ids))[0] + 1, [t.size]]).astype(np.int64)
+    del ids
     tmin, tmax = t[off[:-1]], t[off[1:] - 1]
     tc = 0.5 * (tmin + tmax)
     h = np.maximum(0.5 * (tmax - tmin), 1e-3)
@@ -218,15 +306,40 @@ def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK
     m = stat.harmonics
     mom = _chunk_moments(frac, dt, w, off, m, 2)
     ext = _chunk_moments(frac, dt, w, off, 2 * m, 0)[:, 0, :]
-    nodes = np.stack([tc - h, tc, tc + h], axis=1)
-    flat = nodes.ravel()
-    u = np.asarray(ps.u(flat), float).reshape(-1, 3)
-    f = np.asarray(ps.frequency(flat), float).reshape(-1)
-    fu = (f[:, None] * u).reshape(-1, 3, 3)
-    r_ref, _ = ps.reference.interpolate(flat, mjdref=ps.mjdref)
-    tau_ref = np.einsum("ni,ni->n", r_ref, fu.reshape(-1, 3)).reshape(-1, 3)
+    nodes, fu, tau_ref = _chunk_geometry(ps, tc, h)
+    keep = keep_photons
     return CompressedSet(ps.name, ps.group or ps.name, int(ps.mjdref), tc, h, nodes, fu,
-                         tau_ref, mom, ext, float(w.sum()), order, off, frac, dt,
+                         tau_ref, mom, ext, float(w.sum()),
+                         order if keep else None, off if keep else None,
+                         frac if keep else None, dt if keep else None,
+                         None if ps.direction is None else np.asarray(ps.direction, float))
+
+
+def _compress_stream(ps, stat, t, chunk_s, phase_of, block) -> CompressedSet:
+    off = _chunk_offsets_sorted(t, chunk_s)
+    tmin, tmax = t[off[:-1]], t[off[1:] - 1]
+    tc = 0.5 * (tmin + tmax)
+    h = np.maximum(0.5 * (tmax - tmin), 1e-3)
+    m = stat.harmonics
+    nchunk = off.size - 1
+    mom = np.empty((nchunk, 3, m), dtype=np.complex128)
+    ext = np.empty((nchunk, 2 * m), dtype=np.complex128)
+    j0 = 0
+    while j0 < nchunk:
+        # whole chunks, about ``block`` photons (at least one chunk)
+        j1 = int(np.searchsorted(off, off[j0] + block, side="right")) - 1
+        j1 = min(max(j1, j0 + 1), nchunk)
+        i0, i1 = int(off[j0]), int(off[j1])
+        tb = np.ascontiguousarray(t[i0:i1])
+        ph = (np.asarray(ps.phase[i0:i1], float) if ps.phase is not None
+              else np.asarray(phase_of(tb), float))
+        s, e = _chunk_moments_unit(tb, np.ascontiguousarray(ph), tc[j0:j1],
+                                   off[j0:j1 + 1] - i0, m)
+        mom[j0:j1], ext[j0:j1] = s, e
+        j0 = j1
+    nodes, fu, tau_ref = _chunk_geometry(ps, tc, h)
+    return CompressedSet(ps.name, ps.group or ps.name, int(ps.mjdref), tc, h, nodes, fu,
+                         tau_ref, mom, ext, float(t.size), None, None, None, None,
                          None if ps.direction is None else np.asarray(ps.direction, float))
 
 
