@@ -141,7 +141,8 @@ def campaign(args) -> int:
     out = Path(args.out or tempfile.mkdtemp(prefix="xnav-campaign-"))
     settings = cp.default_settings()
     settings.update(prior_position_m=args.prior_position_m,
-                    prior_velocity_m_s=args.prior_velocity_m_s, n_harmonics=args.harmonics)
+                    prior_velocity_m_s=args.prior_velocity_m_s, n_harmonics=args.harmonics,
+                    first_span_h=args.first_span_h)
     t = time.perf_counter()
     cp.run_campaign(tables, "bench", range(1, args.seeds + 1), out, settings,
                     scheduler=args.scheduler, workers=args.workers, progress=False,
@@ -190,6 +191,7 @@ def main(argv=None):
     c.add_argument("--harmonics", type=int, default=8)
     c.add_argument("--prior-position-m", type=float, default=1000.0)
     c.add_argument("--prior-velocity-m-s", type=float, default=1.0)
+    c.add_argument("--first-span-h", type=float, default=6.0)
     args = p.parse_args(argv)
     return timing(args) if args.what == "timing" else campaign(args)
 

@@ -24,6 +24,7 @@ fit converged. Exit status 0, 1 if the fit did not converge, 2 for bad input.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import sys
@@ -154,6 +155,11 @@ def main(argv=None):
         "cr": fit.force.cr if "cr" in fit.params else None,
         "area_to_mass_m2_kg": args.area_to_mass,
         "sigma": {k: float(v) for k, v in fit.sigmas.items()},
+        # for xnav.joint.prior.prior_from_fit: the scaled formal covariance of the fitted
+        # parameters (m, m/s, dimensionless) at state_gcrs, and the force model to move it
+        "covariance": {"params": list(fit.params),
+                       "matrix": np.asarray(fit.covariance_scaled, float).tolist()},
+        "force_model": dataclasses.asdict(fit.force),
     }
     if predict > 0:
         t_end = min(t_stop + predict, float(fixes.t[-1]))

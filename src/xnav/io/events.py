@@ -216,7 +216,7 @@ def _native(a) -> np.ndarray:
 
 
 def read_events(path, *, apply_gti: bool = True, require_local: bool = False,
-                weight_column: str | None = None) -> EventList:
+                weight_column: str | None = None, columns=None) -> EventList:
     """Read an OGIP event file into an :class:`EventList`.
 
     Parameters
@@ -231,6 +231,9 @@ def read_events(path, *, apply_gti: bool = True, require_local: bool = False,
     weight_column : str, optional
         Name of a per-photon weight column (e.g. Fermi FT1 weights from gtsrcprob); it
         is returned as ``columns[name]`` and as ``columns['WEIGHT']``.
+    columns : iterable of str, optional
+        Which of the usual columns (PI, DET_ID, ...) to load; default all that exist.
+        ``columns=()`` loads the times only (1.6e8 events: ~4 GB at the peak instead of ~8).
     """
     path = Path(path)
     with open_fits(path) as hdul:
@@ -280,6 +283,7 @@ def read_events(path, *, apply_gti: bool = True, require_local: bool = False,
             candidates.append(tref.data_day(float(tstart)))
         mjdref = min(candidates) if candidates else tref.mjdi
         t = tref.to_local(raw, mjdref)
+        del raw
         if gref is not None:
             gti = np.column_stack([gref.to_local(g0, mjdref), gref.to_local(g1, mjdref)])
         else:
@@ -293,8 +297,9 @@ def read_events(path, *, apply_gti: bool = True, require_local: bool = False,
             else:
                 lo = hi = 0.0
             gti = np.array([[lo, hi]], dtype=np.float64)
+        wanted = USUAL_COLUMNS if columns is None else tuple(str(c).upper() for c in columns)
         columns = {}
-        for name in USUAL_COLUMNS:
+        for name in wanted:
             c = find_column(ev.columns, [name])
             if c is not None:
                 a = _native(ev.data[c])
@@ -323,13 +328,22 @@ def read_events(path, *, apply_gti: bool = True, require_local: bool = False,
         meta["telescope"] = str(meta.pop("telescop", "")).strip()
         meta["instrument"] = str(meta.pop("instrume", "")).strip()
     rows = np.arange(t.size, dtype=np.int64)
-    if t.size > 1 and np.any(np.diff(t) < 0):
+    if t.size > 1 and not non_decreasing(t):
         rows = np.argsort(t, kind="stable")
         t = t[rows]
         columns = {k: v[rows] for k, v in columns.items()}
         notes.append("events were not in time order; sorted")
     events = EventList(mjdref, t, gti, columns, meta, str(path), rows)
     return events.apply_gti() if apply_gti else events
+
+
+def non_decreasing(t: np.ndarray, block: int = 4_000_000) -> bool:
+    """Sorted check block by block (no N-sized temporaries for 1e8 events)."""
+    for i in range(0, t.size, block):
+        j = min(t.size, i + block + 1)
+        if np.any(t[i + 1:j] < t[i:j - 1]):
+            return False
+    return True
 
 
 # ----------------------------------------------------------------------------- writing

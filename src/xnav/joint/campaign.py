@@ -5,7 +5,9 @@ with that seed (:func:`xnav.simulate.scenario.run_scenario`, the full chain: pro
 truth, ephemeris, screening, photons, FITS files), draws a prior state from
 ``N(truth, C_prior)`` with a seed of its own, phases the photons once with the prior
 orbit (:func:`xnav.timing.barycentric.spacecraft_to_tdb`, the pulsar model), and runs the
-joint fit (:mod:`xnav.joint.estimate`) with the prior as a Gaussian term. The prior is a
+joint fit (:mod:`xnav.joint.estimate`) with the prior as a Gaussian term, staged
+(:func:`xnav.joint.estimate.joint_fit_staged`: spans of +-``first_span_h`` about the
+epoch, doubled up to all photons; ``first_span_h = 0`` fits all photons at once). The prior is a
 proper random prior (its centre is a draw about the truth), so the estimate's error
 against its own covariance is a fair coverage test.
 
@@ -52,7 +54,7 @@ def coverage_quantiles(dof: int) -> dict:
 def default_settings() -> dict:
     return {"prior_position_m": 1000.0, "prior_velocity_m_s": 1.0, "statistic": "z2",
             "n_harmonics": 8, "n_bins": 50, "chunk_s": 10.0, "max_iter": 50,
-            "gravity_degree": None, "sepo": False}
+            "gravity_degree": None, "sepo": False, "first_span_h": 6.0}
 
 
 # ------------------------------------------------------------------ one seed
@@ -112,7 +114,7 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
         sets = []
         n_events = {}
         for inst in scn.instruments:
-            ev = read_events(Path(tmp) / f"{inst.name.lower()}_evt.fits")
+            ev = read_events(Path(tmp) / f"{inst.name.lower()}_evt.fits", columns=())
             if ev.mjdref != mjdref:
                 t_ev = ev.t + (ev.mjdref - mjdref) * 86400.0
             else:
@@ -136,7 +138,12 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
     cs = sets
     prior = est.Prior(prior_state, c_prior)
     prob = est.JointProblem(cs, stat, mjdref, te, force=force, prior=prior)
-    res = est.joint_fit(prob, prior_el, max_iter=int(settings["max_iter"]))
+    span_h = settings.get("first_span_h")
+    if span_h:       # staged: +-span_h about the epoch, doubled up to all photons
+        res = est.joint_fit_staged(prob, prior_el, first_span_s=float(span_h) * 3600.0,
+                                   max_iter=int(settings["max_iter"]))
+    else:
+        res = est.joint_fit(prob, prior_el, max_iter=int(settings["max_iter"]))
     err = res.state - truth_state
     cov = res.state_covariance
     chi2_state = float(err @ np.linalg.solve(cov, err))
@@ -156,7 +163,7 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
         "chi2_prior_state": float(perr @ np.linalg.solve(c_prior, perr)),
         "weak_axis": res.weak_axis([np.asarray(truth["pulsar"]["direction_icrs"])],
                                    [model.name]),
-        "sepo": sepo,
+        "sepo": sepo, "stages": res.stages,
         "wall_s": _time.perf_counter() - clock,
     }
     path = Path(outdir) / RESULT_PATTERN.format(int(seed))

@@ -82,6 +82,7 @@ import numba as nb
 import numpy as np
 
 from xnav.errors import XnavError
+from xnav.io.events import non_decreasing
 from xnav.joint import crlb
 
 TWO_PI = 2.0 * math.pi
@@ -218,6 +219,19 @@ class CompressedSet:
     frac: np.ndarray = field(repr=False, default=None)
     dt: np.ndarray = field(repr=False, default=None)
     direction: np.ndarray | None = None
+    counts: np.ndarray | None = field(repr=False, default=None)   # (J,) photons per chunk
+
+    def subset(self, keep: np.ndarray) -> CompressedSet:
+        """The chunks where ``keep`` (J,) is true (the photons are not carried)."""
+        keep = np.asarray(keep, bool)
+        if self.counts is None:
+            raise XnavError(f"{self.name}: compressed set without per-chunk counts")
+        out = CompressedSet(**self.__dict__)
+        for k in ("t_centre", "h", "nodes", "fu", "tau_ref", "moments", "moments0_ext", "counts"):
+            setattr(out, k, getattr(self, k)[keep])
+        out.total = float(out.counts.sum())
+        out.order = out.off = out.frac = out.dt = None
+        return out
 
     def with_weights(self, w_input_order: np.ndarray, m: int) -> CompressedSet:
         if self.frac is None:
@@ -228,21 +242,12 @@ class CompressedSet:
         ext = _chunk_moments(self.frac, self.dt, w, self.off, 2 * m, 0)[:, 0, :]
         out = CompressedSet(**self.__dict__)
         out.moments, out.moments0_ext, out.total = mom, ext, float(w.sum())
+        out.counts = np.add.reduceat(w, self.off[:-1]) if w.size else w
         return out
 
 
 #: Photons per block of the streaming compression (about 40 MB per float64 temporary).
 STREAM_BLOCK = 5_000_000
-
-
-def _is_sorted(t: np.ndarray, block: int = STREAM_BLOCK) -> bool:
-    """Non-decreasing, checked block by block (no N-sized temporary)."""
-    n = t.size
-    for i in range(0, n, block):
-        j = min(n, i + block + 1)
-        if np.any(t[i + 1:j] < t[i:j - 1]):
-            return False
-    return True
 
 
 def _chunk_offsets_sorted(t: np.ndarray, chunk_s: float) -> np.ndarray:
@@ -287,7 +292,7 @@ def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK
         raise XnavError(f"chunk length {chunk_s} s must be positive")
     if ps.phase is None and phase_of is None:
         raise XnavError(f"{ps.name}: photon set without phases: give phase_of")
-    streaming = (not keep_photons and weights is None and _is_sorted(t))
+    streaming = (not keep_photons and weights is None and non_decreasing(t))
     if streaming:
         return _compress_stream(ps, stat, t, float(chunk_s), phase_of, int(block))
     order = np.argsort(t, kind="stable")
@@ -312,7 +317,8 @@ def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK
                          tau_ref, mom, ext, float(w.sum()),
                          order if keep else None, off if keep else None,
                          frac if keep else None, dt if keep else None,
-                         None if ps.direction is None else np.asarray(ps.direction, float))
+                         None if ps.direction is None else np.asarray(ps.direction, float),
+                         np.add.reduceat(w, off[:-1]))
 
 
 def _compress_stream(ps, stat, t, chunk_s, phase_of, block) -> CompressedSet:
@@ -340,7 +346,8 @@ def _compress_stream(ps, stat, t, chunk_s, phase_of, block) -> CompressedSet:
     nodes, fu, tau_ref = _chunk_geometry(ps, tc, h)
     return CompressedSet(ps.name, ps.group or ps.name, int(ps.mjdref), tc, h, nodes, fu,
                          tau_ref, mom, ext, float(t.size), None, None, None, None,
-                         None if ps.direction is None else np.asarray(ps.direction, float))
+                         None if ps.direction is None else np.asarray(ps.direction, float),
+                         np.diff(off).astype(float))
 
 
 # --------------------------------------------------------------------------- prior
@@ -418,6 +425,18 @@ class JointProblem:
         self.w = stat.weights
         self.tau = TWO_PI * np.arange(1, self.w.size + 1)
         self.nprop = 0
+
+    def restricted(self, t_lo: float, t_hi: float) -> JointProblem:
+        """The same problem on the chunks whose centres lie in [t_lo, t_hi] (TT s)."""
+        sets = []
+        for s in self.sets:
+            keep = (s.t_centre >= t_lo) & (s.t_centre <= t_hi)
+            if np.any(keep):
+                sets.append(s.subset(keep))
+        if not sets:
+            raise XnavError(f"no photons between {t_lo:.0f} s and {t_hi:.0f} s")
+        return JointProblem(sets, self.stat, self.mjdref, self.epoch, force=self.force,
+                            prior=self.prior, step=self.step)
 
     # ------------------------------------------------------------------ orbit
     def orbit(self, theta) -> crlb.OrbitPartials:
@@ -577,6 +596,7 @@ class JointResult:
     max_expansion: float
     evaluation: Evaluation = field(repr=False, default=None)
     orbit: crlb.OrbitPartials = field(repr=False, default=None)
+    stages: list = field(default_factory=list)
 
     @property
     def sigma(self) -> np.ndarray:
@@ -602,6 +622,7 @@ class JointResult:
                          "velocity_axes": crlb.axes_report(vel, list(directions), list(names), "m_s"),
                          "weak_axis": self.weak_axis(directions, names)},
             "max_expansion_cycles": self.max_expansion,
+            "stages": self.stages,
         }
 
 
@@ -691,6 +712,53 @@ def joint_fit(problem: JointProblem, theta0, *, max_iter: int = MAX_ITER,
     return JointResult(theta, status == 0, status, message, nit, nfev, ev.value, ev.statistic,
                        ev.grad, cov, cov_curv, kap, np.concatenate([r, v]), J @ cov @ J.T,
                        history, ev.max_expansion, ev, part)
+
+
+#: First span of the staged fit (s about the epoch) and its growth factor per stage.
+FIRST_SPAN_S = 6 * 3600.0
+SPAN_FACTOR = 2.0
+
+
+def joint_fit_staged(problem: JointProblem, theta0, *, first_span_s: float = FIRST_SPAN_S,
+                     factor: float = SPAN_FACTOR, max_iter: int = MAX_ITER,
+                     tol_sigma: float = STEP_TOL_SIGMA, log=None) -> JointResult:
+    """:func:`joint_fit` on spans growing about the epoch, each started from the last.
+
+    Why: the statistic's peak is narrow in the semi-major axis over a long arc. A start
+    off by ``da`` drifts along track by ``1.5 n da t``: for 1.8 km (a 1 m/s velocity
+    error) 260 km after one day but 1300 km after five, beyond the peak of the Crab's
+    pulse (a few hundred km of delay for Z^2_8), so a five-day fit from such a start climbs
+    a side lobe. Over ``first_span_s`` about the epoch the same start is inside the peak;
+    each stage's estimate, ``factor`` times better known in ``a``, starts the next, longer
+    one, up to the whole span (the last stage is the plain fit on all photons, to the
+    full tolerance; earlier stages stop at 1e-2 sigma). The stages are recorded in
+    ``result.stages``.
+    """
+    if not (first_span_s > 0 and factor > 1):
+        raise XnavError(f"staged fit: first span {first_span_s} s must be positive and the "
+                        f"growth factor {factor} above 1")
+    lo, hi = problem.span
+    ep = problem.epoch
+    half = float(first_span_s)
+    theta = np.asarray(theta0, float)
+    stages = []
+    while True:
+        full = ep - half <= lo and ep + half >= hi
+        sub = problem if full else problem.restricted(ep - half, ep + half)
+        res = joint_fit(sub, theta, max_iter=max_iter,
+                        tol_sigma=tol_sigma if full else max(tol_sigma, 1e-2))
+        n = sum(s.total for s in sub.sets)
+        stages.append({"half_span_s": None if full else half, "n_photons": n,
+                       "status": res.status, "nit": res.nit, "message": res.message})
+        if log is not None:
+            log(f"stage {len(stages)}: {'all photons' if full else f'+-{half / 3600:.3g} h'} "
+                f"({n:.3g} photons): {res.message}")
+        if full:
+            res.stages = stages
+            return res
+        if res.status != 2:             # a stage that found no ascent keeps its start
+            theta = res.x
+        half *= factor
 
 
 def covariances(problem: JointProblem, ev: Evaluation):
