@@ -38,27 +38,32 @@ def world():
     return truth, ref, sets
 
 
-def problem(sets, stat=None, prior=None):
+def problem(sets, stat=None, prior=None, coordinates="state"):
     stat = est.JointStatistic("z2", n_harmonics=8) if stat is None else stat
     cs = [est.compress(s, stat) for s in sets]
-    return est.JointProblem(cs, stat, MJDREF, EPOCH, force=FORCE, prior=prior)
+    return est.JointProblem(cs, stat, MJDREF, EPOCH, force=FORCE, prior=prior,
+                            coordinates=coordinates)
 
 
-@pytest.mark.parametrize("stat", [est.JointStatistic("z2", n_harmonics=8),
-                                  est.JointStatistic("chi2", n_bins=16)])
-def test_gradient_and_hessian_match_finite_differences(world, stat):
+@pytest.mark.parametrize("stat,coordinates", [(est.JointStatistic("z2", n_harmonics=8), "state"),
+                                              (est.JointStatistic("chi2", n_bins=16), "state"),
+                                              (est.JointStatistic("z2", n_harmonics=8), "elements")])
+def test_gradient_and_hessian_match_finite_differences(world, stat, coordinates):
     _, ref, sets = world
-    prob = problem(sets, stat)
-    ev = prob.evaluate(ref)
-    # steps ~1 m at t0 (1e-7 rad of 7000 km is 0.7 m): central differences have a
-    # relative truncation error ~(step / peak width)^2 ~ 1e-8; the analytic gradient
-    # differs from the exact derivative of the compressed statistic only through the
-    # Hermite interpolation of the STM partials (~5e-8 relative at 60 s nodes).
-    steps = np.array([1.0, 1e-7, 1e-7, 1e-7, 1e-7, 1e-7])
+    prob = problem(sets, stat, coordinates=coordinates)
+    x0 = prob.internal(ref)
+    ev = prob.evaluate(x0)
+    # steps ~1 m at t0 (1e-7 rad of 7000 km is 0.7 m; 1 mm/s moves the orbit ~10 m in
+    # 3 h): central differences have a relative truncation error ~(step / peak width)^2
+    # ~ 1e-8; the analytic gradient differs from the exact derivative of the compressed
+    # statistic only through the Hermite interpolation of the STM partials (~5e-8
+    # relative at 60 s nodes).
+    steps = (np.array([1.0, 1.0, 1.0, 1e-3, 1e-3, 1e-3]) if coordinates == "state"
+             else np.array([1.0, 1e-7, 1e-7, 1e-7, 1e-7, 1e-7]))
     fd = np.empty(6)
     grads = []
     for k in range(6):
-        e1, e2 = ref.copy(), ref.copy()
+        e1, e2 = x0.copy(), x0.copy()
         e1[k] += steps[k]
         e2[k] -= steps[k]
         v1, v2 = prob.evaluate(e1), prob.evaluate(e2)
@@ -127,8 +132,9 @@ def test_sets_sharing_a_group_add_coherently(world):
     pick = np.random.default_rng(0).random(a.t.size) < 0.5
     halves = [est.PhotonSet(a.t[m], a.phase[m], a.reference, a.u, a.frequency, a.mjdref,
                             f"half{k}", group="A") for k, m in enumerate((pick, ~pick))]
-    whole = problem([a]).evaluate(ref)
-    split = problem(halves).evaluate(ref)
+    x0 = problem([a]).internal(ref)
+    whole = problem([a]).evaluate(x0)
+    split = problem(halves).evaluate(x0)
     # chunk boundaries differ between the split and the whole list; the expansion error
     # of either is < 1e-12 of the statistic, so 1e-9 relative is a strict comparison
     assert split.value == pytest.approx(whole.value, rel=1e-9)
@@ -140,7 +146,7 @@ def test_sets_sharing_a_group_add_coherently(world):
     # difference of S/2 is Gamma(8, 1) for 8 harmonics (mean 8, sd 2.83); 4 sd allowed.
     apart = [est.PhotonSet(h.t, h.phase, h.reference, h.u, h.frequency, h.mjdref, h.name)
              for h in halves]
-    diff = problem(apart).evaluate(ref).value - whole.value
+    diff = problem(apart).evaluate(x0).value - whole.value
     assert 0.0 < diff < 8.0 + 4 * 2.83, diff
 
 
@@ -173,3 +179,40 @@ def test_streaming_compression_matches_in_memory(world):
     back = est.compress(est.PhotonSet(s.t[rev], s.phase[rev], s.reference, s.u, s.frequency,
                                       s.mjdref, s.name), stat, 10.0, keep_photons=False)
     np.testing.assert_allclose(back.moments, full.moments, rtol=0, atol=1e-9 * np.abs(full.moments).max())
+
+
+def test_clock_drift_nuisance_is_recovered_and_marginalised(world):
+    """Inject an on-board clock running fast by 3e-9 (photons late by beta (t - t0)):
+    the fit with the drift nuisance finds it within its sigma and the elements stay
+    unbiased; the fit without it absorbs the drift into the orbit."""
+    truth, ref, sets = world
+    beta = 3e-9
+    drifted = []
+    for s in sets:
+        f = float(s.frequency(np.array([EPOCH]))[0])
+        drifted.append(est.PhotonSet(s.t, s.phase + f * beta * (s.t - EPOCH), s.reference,
+                                     s.u, s.frequency, s.mjdref, s.name, direction=s.direction))
+    stat = est.JointStatistic("z2", n_harmonics=8)
+    cs = [est.compress(s, stat) for s in drifted]
+    prob = est.JointProblem(cs, stat, MJDREF, EPOCH, force=FORCE, clock_drift=True)
+    # the analytic derivative along the drift against a central difference
+    x = prob.internal(np.concatenate([ref, [beta]]))
+    h = 1e-12
+    xp, xm = x.copy(), x.copy()
+    xp[6] += h
+    xm[6] -= h
+    fd = (prob.evaluate(xp).value - prob.evaluate(xm).value) / (2 * h)
+    assert prob.evaluate(x).grad[6] == pytest.approx(fd, rel=1e-5)
+    res = est.joint_fit(prob, ref)
+    assert res.success, res.message
+    assert res.x.size == 7 and res.names[6] == "clock_drift"
+    assert abs(res.x[6] - beta) < 4 * res.sigma[6], (res.x[6], res.sigma[6])
+    assert res.sigma[6] < beta / 5           # a real detection, not a wide interval
+    err = res.x[:6] - truth
+    assert float(err @ np.linalg.solve(res.covariance[:6, :6], err)) < 22.46
+    rep = res.as_dict()
+    assert rep["nuisance"]["clock_drift"]["value"] == pytest.approx(res.x[6])
+    # without the nuisance the drift leaks into the elements
+    plain = est.joint_fit(est.JointProblem(cs, stat, MJDREF, EPOCH, force=FORCE), ref)
+    err0 = plain.x - truth
+    assert float(err0 @ np.linalg.solve(plain.covariance, err0)) > 50.0

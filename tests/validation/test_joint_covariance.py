@@ -65,3 +65,24 @@ def test_efficiency_against_the_cramer_rao_bound(fitted):
     # issue's target is within 1.5 on every principal axis.
     assert lam.min() > 0.97, lam
     assert lam.max() < 1.5, lam
+
+
+def test_clock_drift_efficiency_against_the_bound(fitted):
+    """With a clock-rate nuisance the fit's covariance (elements and drift) stays within
+    the same efficiency of the bound that marginalises the same nuisance."""
+    prob, res, srcs, p_true = fitted
+    drift = est.JointProblem(prob.sets, prob.stat, MJDREF, EPOCH, force=FORCE, clock_drift=True)
+    r7 = est.joint_fit(drift, res.x)
+    assert r7.success, r7.message
+    fim, nn = syn.fisher_of_sources(srcs, p_true, clock_drift=True)
+    assert nn == 3
+    full = np.linalg.inv(fim)
+    # parameters of the fit: elements then drift; of the bound: offsets, drift, elements
+    order = [3, 4, 5, 6, 7, 8, 2]
+    bound = full[np.ix_(order, order)]
+    lam = cv.whitened_eigenvalues(r7.covariance, bound)
+    assert lam.min() > 0.97 and lam.max() < 1.5, lam
+    # the drift costs information: the elements' bound grows (or stays) on every axis
+    b6 = crlb.marginal_bound(syn.fisher_of_sources(srcs, p_true)[0], 2).covariance
+    # (a rank-one loss: five ratios are 1 to the conditioning of the whitening, ~1e-8)
+    assert cv.whitened_eigenvalues(bound[:6, :6], b6).min() > 1.0 - 1e-6

@@ -36,6 +36,8 @@ def build_parser():
     p.add_argument("--gravity-degree", type=int, metavar="N",
                    help="gravity degree of the force model for the partials "
                         "(default: the scenario's)")
+    p.add_argument("--clock-drift", action="store_true",
+                   help="marginalise a clock-rate error (s/s) shared by every instrument")
     p.add_argument("--json", action="store_true", help="print the JSON result on stdout")
     p.add_argument("-o", "--output", metavar="OUT.json", help="write the JSON result")
     return p
@@ -46,8 +48,11 @@ def format_table(rep: dict) -> str:
     conv = [("a", "m", 1.0), ("e", "", 1.0), ("i", "deg", 180 / math.pi),
             ("raan", "deg", 180 / math.pi), ("argp", "deg", 180 / math.pi),
             ("M", "deg", 180 / math.pi)]
-    lines = [(f"Cramer-Rao bound (1 sigma), {rep['phase_offsets']} phase offset(s) "
+    drift = " and a clock drift" if rep.get("clock_drift") else ""
+    lines = [(f"Cramer-Rao bound (1 sigma), {rep['phase_offsets']} phase offset(s){drift} "
               f"marginalised; partials: {', '.join(rep['force_terms_partials'])}")]
+    if rep.get("clock_drift"):
+        lines.append(f"  clock drift: {rep['clock_drift_sigma']:.3g} s/s")
     for p in rep["pulsars"]:
         for name, i in p["instruments"].items():
             lines.append(f"  {p['name']} {name}: S {i['pulsed_rate_cps']:g} c/s, "
@@ -97,7 +102,8 @@ def main(argv=None):
         if not out.parent.is_dir():
             raise XnavError(f"{out}: the folder {out.parent} does not exist")
     bound = bound_for_scenarios(primary, extra, shared_offset=not args.separate_offsets,
-                                prior_state_covariance=prior, force_override=override)
+                                prior_state_covariance=prior, force_override=override,
+                                clock_drift=args.clock_drift)
     rep = bound.as_dict()
     rep["scenario"] = str(args.scenario)
     rep["extra_pulsars"] = list(args.add_pulsar)

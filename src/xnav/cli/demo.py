@@ -326,7 +326,7 @@ def joint_navigation(prep, truth_elements, prior_sigma, scn=None) -> dict:
             chi2_state = float(err_state @ np.linalg.solve(cov, err_state))
         except np.linalg.LinAlgError:
             chi2_state = float("inf")
-        lr = 2.0 * (res.value - prob.evaluate(truth_elements).value)
+        lr = 2.0 * (res.value - prob.evaluate(prob.internal(truth_elements)).value)
         out.update({
             "success": bool(res.success), "status": int(res.status), "message": res.message,
             "nit": int(res.nit), "nfev": int(res.nfev), "propagations": int(prob.nprop),

@@ -33,13 +33,14 @@ def bootstrap(problem: JointProblem, result: JointResult, n_boot: int,
     Gaussian prior terms (if any) are kept fixed in every replicate; the scatter then
     measures the photons' part only when the prior is weak.
     """
-    nodes = problem.node_terms(result.orbit)
+    nodes = problem.node_terms(result.orbit, result.theta)
     m = problem.stat.harmonics
-    reps = np.empty((int(n_boot), 6))
+    reps = np.empty((int(n_boot), problem.npar))
     for b in range(int(n_boot)):
         sets = [s.with_weights(_poisson_in_input_order(s, rng), m) for s in problem.sets]
-        ev = problem.evaluate(result.x, nodes=nodes, sets=sets)
-        reps[b] = result.x + _solve_pd(-ev.hess, ev.grad, 0.0)
+        ev = problem.evaluate(result.theta, nodes=nodes, sets=sets)
+        # the step in the fit's coordinates, mapped to the reported ones (elements)
+        reps[b] = result.x + result.element_map @ _solve_pd(-ev.hess, ev.grad, 0.0)
     return {"replicates": reps, "covariance": np.cov(reps.T)}
 
 

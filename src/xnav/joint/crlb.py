@@ -112,11 +112,15 @@ class OrbitPartials:
 
 
 def orbit_partials(elements, mjdref: int, epoch: float, t_start: float, t_stop: float,
-                   force=None, step: float = GRID_STEP_S) -> OrbitPartials:
+                   force=None, step: float = GRID_STEP_S, *,
+                   state: np.ndarray | None = None) -> OrbitPartials:
     """Propagate the elements at ``epoch`` with the STM over [t_start, t_stop] (TT s).
 
     Nodes are ``epoch + k step`` (both directions from the epoch, so every node is an
-    integration node: no interpolation of the STM).
+    integration node: no interpolation of the STM). With ``state`` (GCRS r, v at the
+    epoch, m and m/s) instead of ``elements`` (pass None) the partials are with respect
+    to that state (``jacobian`` is the identity; ``elements`` holds its osculating
+    elements for the record).
     """
     from xnav.orbit.elements import (
         Elements,
@@ -127,9 +131,18 @@ def orbit_partials(elements, mjdref: int, epoch: float, t_start: float, t_stop: 
     from xnav.trajectory import Trajectory
 
     force = ForceModel() if force is None else force
-    el = np.asarray(elements.as_array() if isinstance(elements, Elements) else elements, float)
-    r0, v0 = elements_to_state(Elements.from_array(el))
-    J = jacobian_elements_to_state(Elements.from_array(el))
+    if state is not None:
+        from xnav.orbit.elements import state_to_elements
+
+        x0 = np.asarray(state, float).reshape(6)
+        r0, v0 = x0[:3].copy(), x0[3:].copy()
+        el = state_to_elements(r0, v0).as_array()
+        J = np.eye(6)
+    else:
+        el = np.asarray(elements.as_array() if isinstance(elements, Elements) else elements,
+                        float)
+        r0, v0 = elements_to_state(Elements.from_array(el))
+        J = jacobian_elements_to_state(Elements.from_array(el))
     ts, rs, vs, phis, accs = [], [], [], [], []
     k_lo = math.floor((t_start - epoch) / step)
     k_hi = math.ceil((t_stop - epoch) / step)
@@ -277,6 +290,18 @@ class ScenarioBound:
     one_at_a_time: np.ndarray
     state_covariance: np.ndarray   # (6, 6): r (m), v (m/s) at t0
     prior_state_covariance: np.ndarray | None = None
+    clock_drift: bool = False
+
+    @property
+    def clock_drift_sigma(self) -> float | None:
+        """1-sigma bound on the clock-rate error (s/s), the rest marginalised."""
+        if not self.clock_drift:
+            return None
+        k = self.n_nuisance - 1
+        try:
+            return float(np.sqrt(np.linalg.inv(self.fisher)[k, k]))
+        except np.linalg.LinAlgError:
+            return float("inf")
 
     @property
     def element_sigma(self) -> np.ndarray:
@@ -297,33 +322,50 @@ class ScenarioBound:
         return bound_report(self)
 
 
-def fisher_from_tracks(pulsars, shared_offset: bool = True) -> tuple[np.ndarray, int]:
-    """Fisher matrix [phase offsets (cycles)..., elements] and the number of offsets.
+def fisher_from_tracks(pulsars, shared_offset: bool = True, *,
+                       clock_drift_times: np.ndarray | None = None,
+                       epoch: float | None = None) -> tuple[np.ndarray, int]:
+    """Fisher matrix [phase offsets (cycles)..., (clock drift), elements] and the number
+    of nuisances before the elements.
 
     ``shared_offset``: the instruments of one pulsar share its phase offset (True) or
     each has its own (False). Each pulsar has its own offset either way.
+    ``clock_drift_times`` (the grid's TT times) and ``epoch``: add one clock-rate error
+    beta (s/s) shared by every instrument (one spacecraft clock), whose phase
+    derivative is ``-f(t) (t - epoch)`` (as in :mod:`xnav.joint.estimate`).
     """
-    blocks = []  # (offset index, column f*g, weights, q)
+    blocks = []  # (offset index, column f*g, weights, q, f)
     n_off = 0
     for p in pulsars:
         for k, inst in enumerate(p.instruments):
             if k == 0 or not shared_offset:
                 n_off += 1
-            blocks.append((n_off - 1, p.frequency[:, None] * p.g, inst.weights, inst.q))
-    npar = n_off + 6
+            blocks.append((n_off - 1, p.frequency[:, None] * p.g, inst.weights, inst.q,
+                           p.frequency))
+    drift = clock_drift_times is not None
+    if drift and epoch is None:
+        raise XnavError("fisher_from_tracks: the clock drift needs the epoch")
+    n_nuis = n_off + int(drift)
+    npar = n_nuis + 6
     fim = np.zeros((npar, npar))
-    for j, fg, w, q in blocks:
+    for j, fg, w, q, f in blocks:
         cols = np.zeros((fg.shape[0], npar))
         cols[:, j] = 1.0
-        cols[:, n_off:] = fg
+        if drift:
+            cols[:, n_off] = -f * (np.asarray(clock_drift_times, float) - float(epoch))
+        cols[:, n_nuis:] = fg
         fim += q * np.einsum("np,nq,n->pq", cols, cols, w)
-    return fim, n_off
+    return fim, n_nuis
 
 
 def scenario_bound(pulsars, partials: OrbitPartials, *, shared_offset: bool = True,
-                   prior_state_covariance: np.ndarray | None = None) -> ScenarioBound:
-    """Joint and one-at-a-time bounds, and the state covariance at t0, from the tracks."""
-    fim, n_off = fisher_from_tracks(pulsars, shared_offset)
+                   prior_state_covariance: np.ndarray | None = None,
+                   clock_drift: bool = False) -> ScenarioBound:
+    """Joint and one-at-a-time bounds, and the state covariance at t0, from the tracks
+    (``clock_drift``: a clock-rate error marginalised with the phase offsets)."""
+    fim, n_off = fisher_from_tracks(pulsars, shared_offset,
+                                    clock_drift_times=partials.t if clock_drift else None,
+                                    epoch=partials.epoch)
     if prior_state_covariance is not None:
         fim = fim.copy()
         fim[n_off:, n_off:] += gaussian_prior_information(partials.jacobian,
@@ -339,7 +381,7 @@ def scenario_bound(pulsars, partials: OrbitPartials, *, shared_offset: bool = Tr
     else:
         state = np.full((6, 6), np.inf)
     return ScenarioBound(partials, list(pulsars), fim, n_off, cov, b.one_at_a_time, state,
-                         prior_state_covariance)
+                         prior_state_covariance, bool(clock_drift))
 
 
 def _weak_axis(state_cov, directions, names):
@@ -392,7 +434,8 @@ def bound_report(b: ScenarioBound) -> dict:
         "true_elements": dict(zip(ELEMENT_NAMES, el.tolist())),
         "force_terms_partials": b.partials.force_terms,
         "grid_step_s": GRID_STEP_S,
-        "phase_offsets": b.n_nuisance,
+        "phase_offsets": b.n_nuisance - int(b.clock_drift),
+        "clock_drift": b.clock_drift, "clock_drift_sigma": b.clock_drift_sigma,
         "pulsars": pulsars,
         "prior_state_covariance": None if b.prior_state_covariance is None
         else np.asarray(b.prior_state_covariance).tolist(),
@@ -451,7 +494,8 @@ def isotropic_state_covariance(position_sigma_m: float, velocity_sigma_m_s: floa
 
 
 def bound_for_scenarios(primary, extra=(), *, shared_offset: bool = True,
-                        prior_state_covariance=None, force_override=None) -> ScenarioBound:
+                        prior_state_covariance=None, force_override=None,
+                        clock_drift: bool = False) -> ScenarioBound:
     """The bound of ``primary`` (a Scenario), with the pulsars of ``extra`` scenarios
     (their pulsar, template, instruments and screening; their own span and orbit are
     ignored) observed along the primary's orbit and over its span."""
@@ -464,7 +508,8 @@ def bound_for_scenarios(primary, extra=(), *, shared_offset: bool = True,
     for s in extra:
         tracks.append(pulsar_track(s, part, eph, span=(t0, t1)))
     return scenario_bound(tracks, part, shared_offset=shared_offset,
-                          prior_state_covariance=prior_state_covariance)
+                          prior_state_covariance=prior_state_covariance,
+                          clock_drift=clock_drift)
 
 
 def delay_of_orbit(r: np.ndarray, n_hat: np.ndarray, v_earth: np.ndarray | None = None):

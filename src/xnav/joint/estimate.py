@@ -81,12 +81,14 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from xnav.constants import GM_EARTH_M3_S2
 from xnav.errors import XnavError
 from xnav.io.events import non_decreasing
 from xnav.joint import crlb
 
 TWO_PI = 2.0 * math.pi
 DEFAULT_CHUNK_S = 10.0
+COORDINATES = ("state", "elements")
 MAX_ITER = 50
 #: Convergence: the Newton step is below this many sigma (in the curvature's metric).
 STEP_TOL_SIGMA = 1e-3
@@ -220,6 +222,7 @@ class CompressedSet:
     dt: np.ndarray = field(repr=False, default=None)
     direction: np.ndarray | None = None
     counts: np.ndarray | None = field(repr=False, default=None)   # (J,) photons per chunk
+    f_nodes: np.ndarray | None = field(repr=False, default=None)  # (J, 3) Hz at the nodes
 
     def subset(self, keep: np.ndarray) -> CompressedSet:
         """The chunks where ``keep`` (J,) is true (the photons are not carried)."""
@@ -227,8 +230,10 @@ class CompressedSet:
         if self.counts is None:
             raise XnavError(f"{self.name}: compressed set without per-chunk counts")
         out = CompressedSet(**self.__dict__)
-        for k in ("t_centre", "h", "nodes", "fu", "tau_ref", "moments", "moments0_ext", "counts"):
-            setattr(out, k, getattr(self, k)[keep])
+        for k in ("t_centre", "h", "nodes", "fu", "tau_ref", "moments", "moments0_ext", "counts",
+                  "f_nodes"):
+            if getattr(self, k) is not None:
+                setattr(out, k, getattr(self, k)[keep])
         out.total = float(out.counts.sum())
         out.order = out.off = out.frac = out.dt = None
         return out
@@ -269,7 +274,7 @@ def _chunk_geometry(ps: PhotonSet, tc: np.ndarray, h: np.ndarray):
     fu = (f[:, None] * u).reshape(-1, 3, 3)
     r_ref, _ = ps.reference.interpolate(flat, mjdref=ps.mjdref)
     tau_ref = np.einsum("ni,ni->n", r_ref, fu.reshape(-1, 3)).reshape(-1, 3)
-    return nodes, fu, tau_ref
+    return nodes, fu, tau_ref, f.reshape(-1, 3)
 
 
 def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK_S,
@@ -311,14 +316,14 @@ def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK
     m = stat.harmonics
     mom = _chunk_moments(frac, dt, w, off, m, 2)
     ext = _chunk_moments(frac, dt, w, off, 2 * m, 0)[:, 0, :]
-    nodes, fu, tau_ref = _chunk_geometry(ps, tc, h)
+    nodes, fu, tau_ref, f_nodes = _chunk_geometry(ps, tc, h)
     keep = keep_photons
     return CompressedSet(ps.name, ps.group or ps.name, int(ps.mjdref), tc, h, nodes, fu,
                          tau_ref, mom, ext, float(w.sum()),
                          order if keep else None, off if keep else None,
                          frac if keep else None, dt if keep else None,
                          None if ps.direction is None else np.asarray(ps.direction, float),
-                         np.add.reduceat(w, off[:-1]))
+                         np.add.reduceat(w, off[:-1]), f_nodes)
 
 
 def _compress_stream(ps, stat, t, chunk_s, phase_of, block) -> CompressedSet:
@@ -343,11 +348,11 @@ def _compress_stream(ps, stat, t, chunk_s, phase_of, block) -> CompressedSet:
                                    off[j0:j1 + 1] - i0, m)
         mom[j0:j1], ext[j0:j1] = s, e
         j0 = j1
-    nodes, fu, tau_ref = _chunk_geometry(ps, tc, h)
+    nodes, fu, tau_ref, f_nodes = _chunk_geometry(ps, tc, h)
     return CompressedSet(ps.name, ps.group or ps.name, int(ps.mjdref), tc, h, nodes, fu,
                          tau_ref, mom, ext, float(t.size), None, None, None, None,
                          None if ps.direction is None else np.asarray(ps.direction, float),
-                         np.diff(off).astype(float))
+                         np.diff(off).astype(float), f_nodes)
 
 
 # --------------------------------------------------------------------------- prior
@@ -367,24 +372,29 @@ class Prior:
         self._s = s
         self._inv_n = np.linalg.inv(self.covariance / np.outer(s, s))
 
-    def terms(self, theta):
-        """(log prior, gradient, Hessian) in the elements."""
+    def terms(self, theta, coordinates: str = "elements"):
+        """(log prior, gradient, Hessian) in ``theta``: Keplerian elements, or the state
+        at t0 itself (``coordinates="state"``)."""
         from xnav.orbit.elements import (
             Elements,
             elements_to_state,
             jacobian_elements_to_state,
         )
 
-        el = Elements.from_array(theta)
-        r, v = elements_to_state(el)
-        J = jacobian_elements_to_state(el)
-        d = (np.concatenate([r, v]) - self.state) / self._s
+        theta = np.asarray(theta, float)[:6]
+        if coordinates == "state":
+            x, J = theta, np.eye(6)
+        else:
+            el = Elements.from_array(theta)
+            r, v = elements_to_state(el)
+            x, J = np.concatenate([r, v]), jacobian_elements_to_state(el)
+        d = (x - self.state) / self._s
         Js = J / self._s[:, None]
         Ad = self._inv_n @ d
         return -0.5 * float(d @ Ad), -Js.T @ Ad, -Js.T @ self._inv_n @ Js
 
-    def information(self, theta) -> np.ndarray:
-        return -self.terms(theta)[2]
+    def information(self, theta, coordinates: str = "elements") -> np.ndarray:
+        return -self.terms(theta, coordinates)[2]
 
 
 # --------------------------------------------------------------------------- evaluation
@@ -407,7 +417,8 @@ class JointProblem:
     """Photon sets + orbit model + statistic (+ prior): evaluate L(theta) and derivatives."""
 
     def __init__(self, sets, stat: JointStatistic, mjdref: int, epoch: float, *,
-                 force=None, prior: Prior | None = None, step: float = crlb.GRID_STEP_S):
+                 force=None, prior: Prior | None = None, step: float = crlb.GRID_STEP_S,
+                 clock_drift: bool = False, coordinates: str = "state"):
         from xnav.orbit.propagator import ForceModel
 
         self.sets = list(sets)
@@ -425,6 +436,19 @@ class JointProblem:
         self.w = stat.weights
         self.tau = TWO_PI * np.arange(1, self.w.size + 1)
         self.nprop = 0
+        if coordinates not in COORDINATES:
+            raise XnavError(f"coordinates {coordinates!r}: use one of {', '.join(COORDINATES)}")
+        #: what the Newton steps move: the GCRS state at t0 (default: non-singular for
+        #: any orbit) or the Keplerian elements (singular at e = 0 and i = 0, where a
+        #: near-circular orbit's fit ends on the e >= 0 boundary at a saddle)
+        self.coordinates = coordinates
+        self.clock_drift = bool(clock_drift)
+        if self.clock_drift and any(s.f_nodes is None for s in self.sets):
+            raise XnavError("clock drift: the compressed sets carry no frequencies at the "
+                            "nodes; compress them again")
+        #: parameters: the six elements, then the nuisances (clock drift, s/s)
+        self.names = tuple(crlb.ELEMENT_NAMES) + (("clock_drift",) if self.clock_drift else ())
+        self.npar = len(self.names)
 
     def restricted(self, t_lo: float, t_hi: float) -> JointProblem:
         """The same problem on the chunks whose centres lie in [t_lo, t_hi] (TT s)."""
@@ -436,16 +460,83 @@ class JointProblem:
         if not sets:
             raise XnavError(f"no photons between {t_lo:.0f} s and {t_hi:.0f} s")
         return JointProblem(sets, self.stat, self.mjdref, self.epoch, force=self.force,
-                            prior=self.prior, step=self.step)
+                            prior=self.prior, step=self.step, clock_drift=self.clock_drift,
+                            coordinates=self.coordinates)
+
+    # ------------------------------------------------------------------ coordinates
+    def internal(self, elements) -> np.ndarray:
+        """Keplerian elements (6, optionally followed by the nuisances) -> the vector the
+        fit moves (``npar``; nuisances not given start at 0)."""
+        from xnav.orbit.elements import Elements, elements_to_state
+
+        x = np.asarray(elements, float).ravel()
+        if x.size not in (6, self.npar):
+            raise XnavError(f"{x.size} values given; the problem has 6 elements"
+                            f"{' and ' + ', '.join(self.names[6:]) if self.npar > 6 else ''}")
+        nuis = x[6:] if x.size == self.npar else np.zeros(self.npar - 6)
+        head = x[:6]
+        if self.coordinates == "state":
+            r, v = elements_to_state(Elements.from_array(head))
+            head = np.concatenate([r, v])
+        return np.concatenate([head, nuis])
+
+    def to_elements(self, theta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Keplerian elements + nuisances, d(those)/d theta (npar, npar), state at t0)."""
+        from xnav.orbit.elements import (
+            Elements,
+            elements_to_state,
+            jacobian_state_to_elements,
+            state_to_elements,
+        )
+
+        theta = np.asarray(theta, float)
+        M = np.eye(self.npar)
+        if self.coordinates == "state":
+            el = state_to_elements(theta[:3], theta[3:6])
+            M[:6, :6] = jacobian_state_to_elements(el)
+            state = theta[:6].copy()
+        else:
+            el = Elements.from_array(theta[:6])
+            r, v = elements_to_state(el)
+            state = np.concatenate([r, v])
+        return np.concatenate([el.as_array(), theta[6:]]), M, state
+
+    def state_jacobian(self, theta) -> np.ndarray:
+        """d(state at t0) / d theta[:6]."""
+        from xnav.orbit.elements import Elements, jacobian_elements_to_state
+
+        if self.coordinates == "state":
+            return np.eye(6)
+        return jacobian_elements_to_state(Elements.from_array(np.asarray(theta, float)[:6]))
+
+    def valid(self, theta) -> bool:
+        theta = np.asarray(theta, float)
+        if not np.all(np.isfinite(theta)):
+            return False
+        if self.coordinates == "state":
+            r = float(np.linalg.norm(theta[:3]))
+            energy = 0.5 * float(theta[3:6] @ theta[3:6]) - GM_EARTH_M3_S2 / r
+            return r > 6.4e6 and energy < 0.0
+        a, e, i = theta[0], theta[1], theta[2]
+        return bool(a > 6.4e6 and 0.0 <= e < 1.0 and 0 < i < math.pi)
 
     # ------------------------------------------------------------------ orbit
     def orbit(self, theta) -> crlb.OrbitPartials:
         self.nprop += 1
+        theta = np.asarray(theta, float)[:6]
+        if self.coordinates == "state":
+            return crlb.orbit_partials(None, self.mjdref, self.epoch, self.span[0], self.span[1],
+                                       force=self.force, step=self.step, state=theta)
         return crlb.orbit_partials(theta, self.mjdref, self.epoch, self.span[0], self.span[1],
                                    force=self.force, step=self.step)
 
-    def node_terms(self, part: crlb.OrbitPartials):
-        """Per set: (a, b, c) (J,) each and their theta-derivatives D (J, 3, 6)."""
+    def node_terms(self, part: crlb.OrbitPartials, theta=None):
+        """Per set: (a, b, c) (J,) each and their theta-derivatives D (J, npar).
+
+        The clock drift ``beta`` (s/s, about the epoch t0) shifts the phases by
+        ``-f(t) beta (t - t0)``: an on-board clock running fast by ``beta`` makes every
+        photon late by ``beta (t - t0)`` against the pulsar's clock.
+        """
         out = []
         for s in self.sets:
             r, dr = part.sample(s.nodes.ravel())
@@ -453,6 +544,12 @@ class JointProblem:
             dr = dr.reshape(-1, 3, 3, 6)
             phi = np.einsum("jki,jki->jk", r, s.fu) - s.tau_ref
             dphi = np.einsum("jkip,jki->jkp", dr, s.fu)
+            if self.clock_drift:
+                if theta is None or len(theta) != self.npar:
+                    raise XnavError("node_terms: the clock drift needs the full parameter vector")
+                dclk = -s.f_nodes * (s.nodes - self.epoch)
+                phi = phi + float(theta[6]) * dclk
+                dphi = np.concatenate([dphi, dclk[..., None]], axis=-1)
             out.append((_abc(phi, s.h), _abc(dphi, s.h[:, None])))
         return out
 
@@ -461,7 +558,7 @@ class JointProblem:
         theta = np.asarray(theta, float)
         if nodes is None:
             part = self.orbit(theta) if part is None else part
-            nodes = self.node_terms(part)
+            nodes = self.node_terms(part, theta)
         sets = self.sets if sets is None else sets
         w, tau = self.w, self.tau
         groups: dict = {}
@@ -488,8 +585,8 @@ class JointProblem:
             ex = float(np.max(np.abs(b) * s.h + 0.5 * np.abs(c) * s.h ** 2)) * tau[-1]
             max_exp = max(max_exp, ex)
         value = 0.0
-        grad = np.zeros(6)
-        hess = np.zeros((6, 6))
+        grad = np.zeros(self.npar)
+        hess = np.zeros((self.npar, self.npar))
         stat_val, group_hess, sums = {}, {}, {}
         for name, g in groups.items():
             C, dC, N = g["C"], g["dC"], g["N"]
@@ -514,10 +611,10 @@ class JointProblem:
             hess += H
             stat_val[name], group_hess[name], sums[name] = S, H, (C, N)
         if self.prior is not None:
-            lp, gp, hp = self.prior.terms(theta)
+            lp, gp, hp = self.prior.terms(theta[:6], self.coordinates)
             value += lp
-            grad += gp
-            hess += hp
+            grad[:6] += gp
+            hess[:6, :6] += hp
         return Evaluation(theta, value, grad, hess, stat_val, group_hess, sums, chunk_a,
                           max_exp)
 
@@ -597,6 +694,9 @@ class JointResult:
     evaluation: Evaluation = field(repr=False, default=None)
     orbit: crlb.OrbitPartials = field(repr=False, default=None)
     stages: list = field(default_factory=list)
+    names: tuple = tuple(crlb.ELEMENT_NAMES)
+    theta: np.ndarray | None = None          # the fit's own coordinates (problem.coordinates)
+    element_map: np.ndarray | None = None    # d x / d theta
 
     @property
     def sigma(self) -> np.ndarray:
@@ -611,8 +711,11 @@ class JointResult:
         return {
             "success": bool(self.success), "status": int(self.status), "message": self.message,
             "nit": int(self.nit), "nfev": int(self.nfev),
-            "elements": dict(zip(crlb.ELEMENT_NAMES, self.x.tolist())),
-            "element_sigma": dict(zip(crlb.ELEMENT_NAMES, self.sigma.tolist())),
+            "elements": dict(zip(crlb.ELEMENT_NAMES, self.x[:6].tolist())),
+            "element_sigma": dict(zip(crlb.ELEMENT_NAMES, self.sigma[:6].tolist())),
+            "nuisance": {n: {"value": float(self.x[k]), "sigma": float(self.sigma[k])}
+                         for k, n in enumerate(self.names) if k >= 6},
+            "parameters": list(self.names),
             "element_covariance": self.covariance.tolist(),
             "element_covariance_curvature": self.covariance_curvature.tolist(),
             "kappa": self.kappa, "statistic": self.statistic,
@@ -624,11 +727,6 @@ class JointResult:
             "max_expansion_cycles": self.max_expansion,
             "stages": self.stages,
         }
-
-
-def _valid(theta) -> bool:
-    a, e, i = theta[0], theta[1], theta[2]
-    return bool(np.all(np.isfinite(theta)) and a > 6.4e6 and 0.0 <= e < 1.0 and 0 < i < math.pi)
 
 
 def _solve_pd(F, g, lam):
@@ -648,17 +746,23 @@ def joint_fit(problem: JointProblem, theta0, *, max_iter: int = MAX_ITER,
               tol_sigma: float = STEP_TOL_SIGMA, lam0: float = 1e-3) -> JointResult:
     """Levenberg-Marquardt ascent of L = S/2 (+ log prior) from ``theta0``.
 
-    ``theta0``: the prior's elements, or the paper's scans' estimate
-    (``xnav.sepo`` ``NavigationOutcome.estimate``); it must lie inside the statistic's
-    peak (a delay error well below a pulse width: ~1e2 km for the Crab).
+    ``theta0``: Keplerian elements at t0 (the prior's, or the paper's scans' estimate,
+    ``xnav.sepo`` ``NavigationOutcome.estimate``), optionally followed by the nuisances;
+    it must lie inside the statistic's peak (a delay error well below a pulse width:
+    ~1e2 km for the Crab; :func:`joint_fit_staged` widens that on long arcs). The steps
+    are taken in ``problem.coordinates``; the result reports Keplerian elements
+    (``x``, ``covariance``) and the state at t0 (``state``, ``state_covariance``).
 
     Converged when an accepted Newton step is shorter than ``tol_sigma`` sigma in the
     metric of the curvature (``sqrt(d^T F d) < tol_sigma``, F = -Hessian of L).
     A fit that stops for another reason returns ``success=False`` and says why.
     """
-    theta = np.asarray(theta0, float).copy()
-    if not _valid(theta):
-        raise XnavError(f"starting elements {theta.tolist()} are not a valid orbit")
+    try:
+        theta = problem.internal(theta0)
+    except ValueError as exc:        # the element checks of xnav.orbit.elements
+        raise XnavError(f"starting elements {np.asarray(theta0).tolist()}: {exc}") from None
+    if not problem.valid(theta):
+        raise XnavError(f"starting elements {np.asarray(theta0).tolist()} are not a valid orbit")
     part = problem.orbit(theta)
     ev = problem.evaluate(theta, part)
     nfev = 1
@@ -672,7 +776,7 @@ def joint_fit(problem: JointProblem, theta0, *, max_iter: int = MAX_ITER,
         for _ in range(12):
             step = _solve_pd(F, ev.grad, lam)
             trial = theta + step
-            if not _valid(trial):
+            if not problem.valid(trial):
                 lam *= 10.0
                 continue
             p_t = problem.orbit(trial)
@@ -700,18 +804,14 @@ def joint_fit(problem: JointProblem, theta0, *, max_iter: int = MAX_ITER,
         status, message = 3, ("stopped at a point where the statistic is not a maximum "
                               "along every direction (flat weak axis): add a prior or a pulsar")
     cov_curv, cov, kap = covariances(problem, ev)
-    from xnav.orbit.elements import (
-        Elements,
-        elements_to_state,
-        jacobian_elements_to_state,
-    )
-
-    el = Elements.from_array(theta)
-    r, v = elements_to_state(el)
-    J = jacobian_elements_to_state(el)
-    return JointResult(theta, status == 0, status, message, nit, nfev, ev.value, ev.statistic,
-                       ev.grad, cov, cov_curv, kap, np.concatenate([r, v]), J @ cov @ J.T,
-                       history, ev.max_expansion, ev, part)
+    x, M, state = problem.to_elements(theta)
+    Js = problem.state_jacobian(theta)
+    # the state covariance is the orbit's block of the full inverse: the nuisances are
+    # marginalised, not fixed
+    return JointResult(x, status == 0, status, message, nit, nfev, ev.value, ev.statistic,
+                       ev.grad, M @ cov @ M.T, M @ cov_curv @ M.T, kap, state,
+                       Js @ cov[:6, :6] @ Js.T, history, ev.max_expansion, ev, part,
+                       names=problem.names, theta=theta, element_map=M)
 
 
 #: First span of the staged fit (s about the epoch) and its growth factor per stage.
@@ -765,11 +865,11 @@ def covariances(problem: JointProblem, ev: Evaluation):
     """(curvature covariance, sandwich covariance, kappa per group) at ``ev``."""
     F = -ev.hess
     kap = problem.kappa(ev)
-    V = np.zeros((6, 6))
+    V = np.zeros((problem.npar, problem.npar))
     for name, Hg in ev.group_hess.items():
         V += kap[name] * (-Hg)
     if problem.prior is not None:
-        V += problem.prior.information(ev.theta)
+        V[:6, :6] += problem.prior.information(ev.theta[:6], problem.coordinates)
     Finv = _inverse(F)
     return Finv, Finv @ V @ Finv, kap
 

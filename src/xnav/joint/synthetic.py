@@ -89,8 +89,10 @@ def delay_along(orbit: crlb.OrbitPartials, u: np.ndarray, t: np.ndarray) -> np.n
                            (orbit.acceleration @ u)[:, None], t)[0][:, 0]
 
 
-def fisher_of_sources(sources, truth: crlb.OrbitPartials) -> tuple[np.ndarray, int]:
-    """The Cramer-Rao Fisher matrix of these sources (one phase offset each)."""
+def fisher_of_sources(sources, truth: crlb.OrbitPartials, *,
+                      clock_drift: bool = False) -> tuple[np.ndarray, int]:
+    """The Cramer-Rao Fisher matrix of these sources (one phase offset each; with
+    ``clock_drift`` one clock-rate error shared by all) and its number of nuisances."""
     from xnav.fisher import phase_information
 
     tracks = []
@@ -102,4 +104,5 @@ def fisher_of_sources(sources, truth: crlb.OrbitPartials) -> tuple[np.ndarray, i
                                     s.gti, w)
         tracks.append(crlb.PulsarTrack(s.name, s.direction, np.full(truth.t.size,
                                                                     s.frequency_hz), g, [inst]))
-    return crlb.fisher_from_tracks(tracks)
+    return crlb.fisher_from_tracks(tracks, clock_drift_times=truth.t if clock_drift else None,
+                                   epoch=truth.epoch)
