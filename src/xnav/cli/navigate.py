@@ -3,6 +3,11 @@
 Reads the configuration (see :mod:`xnav.sepo.config`), checks every input before any
 work, runs the paper's scans with the fast engine, writes the JSON result (``-o``) and
 the plots (``--plots DIR``), and prints the table in the layout of the paper's Table 4.
+
+``--joint`` runs the joint estimate of all six elements instead
+(:mod:`xnav.joint.navigate`): same inputs, a Gaussian prior from ``--prior-sigma`` or
+from ``xnav fit-orbit`` output (``--prior-fit``), optional clock drift, and the
+covariance of the state at t0 with its weak axis.
 """
 
 from __future__ import annotations
@@ -24,7 +29,65 @@ def build_parser():
     p.add_argument("-o", "--output", metavar="RESULT.json", help="write the JSON result here")
     p.add_argument("--plots", metavar="DIR", help="write the scan and profile plots here")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    j = p.add_argument_group("joint estimate (--joint)")
+    j.add_argument("--joint", action="store_true",
+                   help="fit all six elements at once (xnav.joint) instead of the paper's scans")
+    j.add_argument("--harmonics", type=int, default=16, help="Z^2_n harmonics (default 16)")
+    j.add_argument("--first-span-h", type=float, default=6.0, metavar="H",
+                   help="staged fit: first span +-H h about the epoch, doubled up to all "
+                        "photons (default 6; 0: all at once)")
+    j.add_argument("--prior-sigma", metavar="POS_M,VEL_M_S",
+                   help="Gaussian prior on the state at t0 about the prior orbit, per axis")
+    j.add_argument("--prior-fit", metavar="FIT.json",
+                   help="prior covariance from xnav fit-orbit --json -o FIT.json, moved to t0")
+    j.add_argument("--prior-inflate", type=float, default=1.0, metavar="K",
+                   help="multiply the --prior-fit sigmas by K (force-model error; default 1)")
+    j.add_argument("--prior-floor", metavar="POS_M,VEL_M_S", default=None,
+                   help="add this isotropic sigma to the --prior-fit covariance")
+    j.add_argument("--shared-offset", action="store_true",
+                   help="event lists of one pulsar share one template and phase offset")
+    j.add_argument("--clock-drift", action="store_true",
+                   help="fit a clock-rate error (s/s) as a nuisance")
     return p
+
+
+def _pair(text, option, allow_zero=False):
+    from xnav.errors import XnavError
+
+    try:
+        a, b = (float(x) for x in str(text).split(","))
+    except ValueError:
+        raise XnavError(f"{option} {text!r}: give two numbers position_m,velocity_m_s") from None
+    ok = (a >= 0 and b >= 0) if allow_zero else (a > 0 and b > 0)
+    if not ok or not (a < 1e9 and b < 1e6):
+        raise XnavError(f"{option} {text!r}: both must be {'non-negative' if allow_zero else 'positive'} "
+                        "and finite")
+    return a, b
+
+
+def _joint(args, cfg, prep) -> int:
+    from pathlib import Path
+
+    from xnav.joint.navigate import JointSettings, format_result, navigate_joint
+
+    st = JointSettings(harmonics=args.harmonics, first_span_h=args.first_span_h,
+                       shared_offset=args.shared_offset, clock_drift=args.clock_drift,
+                       bootstrap=int(args.bootstrap or 0), seed=cfg.seed,
+                       prior_sigma=None if args.prior_sigma is None
+                       else _pair(args.prior_sigma, "--prior-sigma"),
+                       prior_fit=args.prior_fit, prior_inflate=args.prior_inflate,
+                       prior_floor=(0.0, 0.0) if args.prior_floor is None
+                       else _pair(args.prior_floor, "--prior-floor", allow_zero=True))
+    st.validate()
+    out = navigate_joint(prep, st, log=None if args.no_progress
+                         else (lambda m: print(m, file=sys.stderr)))
+    if args.output:
+        from xnav.sepo.result import dumps
+
+        with atomic_output(args.output) as tmp:
+            Path(tmp).write_text(dumps(out))
+    print(format_result(out))
+    return 0 if out["success"] else 1
 
 
 def progress_bar(enabled: bool, desc: str):
@@ -69,6 +132,14 @@ def main(argv=None):
         if str(out_dir) and not Path(out_dir).is_dir():
             from xnav.errors import XnavError
             raise XnavError(f"-o {args.output}: the folder {out_dir} does not exist")
+    if args.joint:
+        from xnav.errors import XnavError
+
+        if args.plots:
+            raise XnavError("--plots: the scan plots belong to the paper's recipe, not --joint")
+        if args.prior_fit is not None and not Path(args.prior_fit).is_file():
+            raise XnavError(f"--prior-fit {args.prior_fit}: no such file")
+        return _joint(args, cfg, prepare(cfg))
     prep = prepare(cfg)  # every check before any work
     bar, update = progress_bar(not args.no_progress, "SEPO candidates")
     try:

@@ -67,8 +67,8 @@ def prior_from_fit(source, mjdref: int, epoch: float, *, inflate: float = 1.0,
     if P0.shape != (len(params), len(params)) or tuple(params[:6]) != STATE_PARAMS:
         raise XnavError(f"{where}: covariance: expected a square matrix over "
                         f"{', '.join(STATE_PARAMS)}[, cd, cr]; got {params} and shape {P0.shape}")
-    if not np.all(np.isfinite(P0)) or np.any(np.diag(P0) <= 0):
-        raise XnavError(f"{where}: covariance has non-finite or non-positive variances")
+    if not np.all(np.isfinite(P0)) or np.any(np.diag(P0) < 0):
+        raise XnavError(f"{where}: covariance has non-finite or negative variances")
     r0 = np.asarray(st["r_m"], float)
     v0 = np.asarray(st["v_m_s"], float)
     m_fit, t_fit = int(st["mjdref_tt"]), float(st["t_tt_s"])
@@ -94,6 +94,9 @@ def prior_from_fit(source, mjdref: int, epoch: float, *, inflate: float = 1.0,
         M = np.hstack(cols)
     P = M @ P0 @ M.T * float(inflate) ** 2
     P = P + np.diag([floor_position_m ** 2] * 3 + [floor_velocity_m_s ** 2] * 3)
+    if np.any(np.linalg.eigvalsh(0.5 * (P + P.T)) <= 0):
+        raise XnavError(f"{where}: the covariance at the epoch is not positive definite (a fit "
+                        "to exact fixes has zero scaled covariance): give --prior-floor")
     report = {"source": where, "fit_epoch_tt": {"mjdref": m_fit, "t_s": t_fit},
               "propagated_s": float(epoch) - t_fit_local, "inflate": float(inflate),
               "floor_position_m": float(floor_position_m),
