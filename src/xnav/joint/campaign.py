@@ -148,6 +148,12 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
     cov = res.state_covariance
     chi2_state = float(err @ np.linalg.solve(cov, err))
     chi2_pos = float(err[:3] @ np.linalg.solve(cov[:3, :3], err[:3]))
+    el_err = res.x[:6] - truth_el.as_array()
+    chi2_el = float(el_err @ np.linalg.solve(res.covariance[:6, :6], el_err))
+    # 2 [L(estimate) - L(truth)]: the likelihood-ratio statistic, chi2(6) by Wilks'
+    # theorem without the quadratic approximation (a km-sized weak axis bends the
+    # Cartesian ellipsoid: the state chi-square then overstates the error)
+    lr = 2.0 * (res.value - prob.evaluate(prob.internal(truth_el.as_array())).value)
     perr = prior_state - truth_state
     out = {
         "seed": int(seed), "scenario": source, "settings": settings,
@@ -159,7 +165,8 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
         "state_covariance": cov.tolist(),
         "elements_truth": truth_el.as_array().tolist(), "elements_estimate": res.x.tolist(),
         "element_covariance": res.covariance.tolist(), "kappa": res.kappa,
-        "chi2_state": chi2_state, "chi2_position": chi2_pos,
+        "chi2_state": chi2_state, "chi2_position": chi2_pos, "chi2_elements": chi2_el,
+        "likelihood_ratio": float(lr),
         "chi2_prior_state": float(perr @ np.linalg.solve(c_prior, perr)),
         "weak_axis": res.weak_axis([np.asarray(truth["pulsar"]["direction_icrs"])],
                                    [model.name]),
@@ -326,12 +333,18 @@ def summarise(results: list) -> dict:
     err = np.array([r["state_error"] for r in ok], float)
     c6 = np.array([float(r["chi2_state"]) for r in ok])    # JSON keeps inf as "inf"
     c3 = np.array([float(r["chi2_position"]) for r in ok])
+    ce = np.array([float(r.get("chi2_elements", "nan")) for r in ok])
+    lr = np.array([float(r.get("likelihood_ratio", "nan")) for r in ok])
     n = len(ok)
     cov = {}
     for k in COVERAGE_LEVELS:
         p = float(math.erf(k / math.sqrt(2.0)))
         cov[k] = {"state_6d": float(np.mean(c6 <= q6[k])), "position_3d": float(np.mean(c3 <= q3[k])),
                   "expected": p, "binomial_sigma": math.sqrt(p * (1 - p) / n)}
+        if np.all(np.isfinite(ce)):
+            cov[k]["elements_6d"] = float(np.mean(ce <= q6[k]))
+        if np.all(np.isfinite(lr)):
+            cov[k]["likelihood_ratio_6d"] = float(np.mean(lr <= q6[k]))
     mean_cov = np.mean([np.asarray(r["state_covariance"]) for r in ok], axis=0)
     from xnav.fisher import principal_axes
 
@@ -372,10 +385,14 @@ def format_summary(s: dict) -> str:
     lines = [f"seeds: {s['n_seeds']}, converged: {s['n_converged']}"]
     if "coverage" not in s:
         return "\n".join(lines)
-    lines.append(f"{'ellipsoid':>10} {'expected':>9} {'state (6-d)':>12} {'position (3-d)':>15} {'+-1 sigma':>10}")
+    lines.append(f"{'ellipsoid':>10} {'expected':>9} {'state (6-d)':>12} {'position (3-d)':>15} "
+                 f"{'elements (6-d)':>15} {'likelihood':>11} {'+-1 sigma':>10}")
     for k, c in s["coverage"].items():
+        extra = "".join(f"{100 * c[key]:14.1f}%" if key in c else f"{'-':>15}"
+                        for key in ("elements_6d",))
+        extra += f"{100 * c['likelihood_ratio_6d']:10.1f}%" if "likelihood_ratio_6d" in c else f"{'-':>11}"
         lines.append(f"{k + ' sigma':>10} {100 * c['expected']:8.1f}% {100 * c['state_6d']:11.1f}% "
-                     f"{100 * c['position_3d']:14.1f}% {100 * c['binomial_sigma']:9.1f}%")
+                     f"{100 * c['position_3d']:14.1f}% {extra} {100 * c['binomial_sigma']:9.1f}%")
     b = s["bias_state"]
     lines.append("bias (m, m/s): " + ", ".join(f"{x:.3g}" for x in b))
     if s.get("scatter_state"):
