@@ -294,7 +294,7 @@ def joint_navigation(prep, truth_elements, prior_sigma, scn=None) -> dict:
     def fit(prior):
         prob = est.JointProblem(sets, stat, mjdref, prep.t0, force=prep.force, prior=prior)
         try:
-            res = est.joint_fit(prob, prep.prior)
+            res = est.joint_fit_staged(prob, prep.prior)
         except (np.linalg.LinAlgError, XnavError) as exc:
             return prob, None, f"failed: {type(exc).__name__}: {exc}"
         return prob, res, res.message
