@@ -334,7 +334,7 @@ def summarise(results: list) -> dict:
     c6 = np.array([float(r["chi2_state"]) for r in ok])    # JSON keeps inf as "inf"
     c3 = np.array([float(r["chi2_position"]) for r in ok])
     ce = np.array([float(r.get("chi2_elements", "nan")) for r in ok])
-    lr = np.array([float(r.get("likelihood_ratio", "nan")) for r in ok])
+    lr = np.array([likelihood_ratio_sandwich(r) for r in ok])
     n = len(ok)
     cov = {}
     for k in COVERAGE_LEVELS:
@@ -364,6 +364,30 @@ def summarise(results: list) -> dict:
                               "element errors taken as independent, as the paper quotes them",
     })
     return out
+
+
+def likelihood_ratio_sandwich(r: dict) -> float:
+    """The seed's likelihood ratio at the truth with its photon part divided by kappa.
+
+    ``likelihood_ratio`` is 2 [L(estimate) - L(truth)] with L = S/2 + log prior. For a
+    strong pulse S/2 is not exactly a log-likelihood: its curvature overstates the
+    information by the sandwich factor kappa (:mod:`xnav.joint.estimate`), so the
+    photon part is divided by kappa (one photon group: the campaign's) and the prior
+    part (an exact Gaussian log-likelihood) kept: chi2(6) by Wilks' theorem.
+    """
+    if "likelihood_ratio" not in r:
+        return float("nan")
+    c = np.asarray(r["prior_covariance"], float)
+    p = np.asarray(r["prior_state"], float)
+
+    def q(x):
+        d = np.asarray(x, float) - p
+        return float(d @ np.linalg.solve(c, d))
+
+    lr_prior = q(r["truth_state"]) - q(r["estimate_state"])
+    kap = list(r.get("kappa", {}).values())
+    k = float(np.mean(kap)) if kap else 1.0
+    return (float(r["likelihood_ratio"]) - lr_prior) / k + lr_prior
 
 
 def _coverage_of(rs: list):

@@ -514,9 +514,18 @@ class JointProblem:
         if not np.all(np.isfinite(theta)):
             return False
         if self.coordinates == "state":
+            # a bound orbit whose semi-major axis is above the Earth (the elements of
+            # the state must exist: a trial step of a weakly constrained stage can land
+            # far outside; it is then refused and the damping raised)
             r = float(np.linalg.norm(theta[:3]))
             energy = 0.5 * float(theta[3:6] @ theta[3:6]) - GM_EARTH_M3_S2 / r
-            return r > 6.4e6 and energy < 0.0
+            if not (r > 6.4e6 and energy < 0.0):
+                return False
+            h = np.cross(theta[:3], theta[3:6])
+            p = float(h @ h) / GM_EARTH_M3_S2            # semi-latus rectum
+            a = -GM_EARTH_M3_S2 / (2.0 * energy)
+            e2 = max(0.0, 1.0 - p / a)
+            return a > 6.4e6 and a * (1.0 - math.sqrt(e2)) > 6.4e6 * 0.98
         a, e, i = theta[0], theta[1], theta[2]
         return bool(a > 6.4e6 and 0.0 <= e < 1.0 and 0 < i < math.pi)
 
