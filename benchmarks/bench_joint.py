@@ -17,6 +17,7 @@ Monte-Carlo campaign against the Cramer-Rao bound.
 
     python benchmarks/bench_joint.py timing [--hours 12] [--gravity-degree 70]
     python benchmarks/bench_joint.py campaign [--hours 6] [--seeds 20] [--workers 2] [--out DIR]
+    python benchmarks/bench_joint.py efficiency --out DIR [--hours 6] [--seeds 10] (same settings)
 
 The issue's full version (50 seeds of 5-day LE: 1.6e8 events per seed) is
 ``campaign --hours 118 --seeds 50 --gravity-degree 70`` on a cluster (``--scheduler``).
@@ -174,6 +175,47 @@ def campaign(args) -> int:
     return 0
 
 
+def efficiency(args) -> int:
+    """Per seed of a finished campaign: the quoted state covariance against the bound at the
+    seed's own estimate (same orbit, same prior), sigma ratio on each principal axis.
+
+    The mean quoted covariance against the bound at the truth mixes points: when the
+    weak axis is km-sized the orbit's thin directions (a, and e with argp at e = 0.002)
+    bend between the truth and each estimate, and a covariance at one point projected
+    on the thin axis of another picks up the weak axis' variance. Like for like is the
+    bound at the same orbit.
+    """
+    import dataclasses
+    import json
+
+    from xnav.joint import covariance as cv
+    from xnav.joint import crlb
+    from xnav.orbit.elements import Elements
+    from xnav.simulate.scenario import scenario_from_tables
+
+    scn = scenario_from_tables(scenario_tables(args.hours, args.gravity_degree), "bench")
+    prior = crlb.isotropic_state_covariance(args.prior_position_m, args.prior_velocity_m_s)
+    files = sorted(Path(args.out).glob("seed_*.json"))
+    ratios = []
+    for f in files:
+        r = json.loads(f.read_text())
+        if not r.get("success"):
+            continue
+        el = Elements.from_array(np.asarray(r["elements_estimate"])[:6]).to_km_deg()
+        b = crlb.bound_for_scenarios(dataclasses.replace(scn, elements_km_deg=tuple(el)),
+                                     prior_state_covariance=prior)
+        lam = cv.whitened_eigenvalues(np.asarray(r["state_covariance"]), b.state_covariance)
+        ratios.append(np.sqrt(lam))
+        print(f"seed {r['seed']}: quoted / bound at the estimate, sigma ratio per principal axis "
+              f"{np.round(np.sqrt(lam), 3).tolist()}", flush=True)
+        if len(ratios) >= args.seeds:
+            break
+    ratios = np.array(ratios)
+    print(f"{len(ratios)} seeds: sigma ratios min {ratios.min():.3f}, max {ratios.max():.3f}, "
+          f"mean per axis {np.round(ratios.mean(axis=0), 3).tolist()}")
+    return 0
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="what", required=True)
@@ -192,8 +234,15 @@ def main(argv=None):
     c.add_argument("--prior-position-m", type=float, default=1000.0)
     c.add_argument("--prior-velocity-m-s", type=float, default=1.0)
     c.add_argument("--first-span-h", type=float, default=6.0)
+    e = sub.add_parser("efficiency")
+    e.add_argument("--out", required=True, help="a finished campaign folder")
+    e.add_argument("--hours", type=float, default=6.0)
+    e.add_argument("--seeds", type=int, default=10, help="how many seeds (default 10)")
+    e.add_argument("--gravity-degree", type=int, default=8)
+    e.add_argument("--prior-position-m", type=float, default=1000.0)
+    e.add_argument("--prior-velocity-m-s", type=float, default=1.0)
     args = p.parse_args(argv)
-    return timing(args) if args.what == "timing" else campaign(args)
+    return {"timing": timing, "campaign": campaign, "efficiency": efficiency}[args.what](args)
 
 
 if __name__ == "__main__":

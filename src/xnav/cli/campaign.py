@@ -29,7 +29,8 @@ def build_parser():
     p.add_argument("--prior-velocity-m-s", type=float, default=1.0,
                    help="prior 1-sigma per velocity axis (m/s; default 1)")
     p.add_argument("--statistic", choices=("z2", "chi2"), default="z2")
-    p.add_argument("--harmonics", type=int, default=8, help="Z^2_n harmonics (default 8)")
+    p.add_argument("--harmonics", type=int, default=16,
+                   help="Z^2_n harmonics (default 16: Z^2_8 loses up to 1.65x in sigma on the Crab)")
     p.add_argument("--bins", type=int, default=50, help="chi2 bins (default 50)")
     p.add_argument("--gravity-degree", type=int, help="force model degree of the fit "
                                                       "(default: the scenario's)")

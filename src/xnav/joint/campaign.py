@@ -53,7 +53,7 @@ def coverage_quantiles(dof: int) -> dict:
 
 def default_settings() -> dict:
     return {"prior_position_m": 1000.0, "prior_velocity_m_s": 1.0, "statistic": "z2",
-            "n_harmonics": 8, "n_bins": 50, "chunk_s": 10.0, "max_iter": 50,
+            "n_harmonics": 16, "n_bins": 50, "chunk_s": 10.0, "max_iter": 50,
             "gravity_degree": None, "sepo": False, "first_span_h": 6.0}
 
 
