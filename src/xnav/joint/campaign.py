@@ -135,9 +135,8 @@ def navigate_seed(tables: dict, source: str, seed: int, outdir: str, settings: d
             sepo = _sepo_one_at_a_time(tmp, scn, prior_el, fm, truth_el, truth_state)
     if not sets:
         raise XnavError(f"{source}: seed {seed}: no events in any instrument")
-    cs = sets
     prior = est.Prior(prior_state, c_prior)
-    prob = est.JointProblem(cs, stat, mjdref, te, force=force, prior=prior)
+    prob = est.JointProblem(sets, stat, mjdref, te, force=force, prior=prior)
     span_h = settings.get("first_span_h")
     if span_h:       # staged: +-span_h about the epoch, doubled up to all photons
         res = est.joint_fit_staged(prob, prior_el, first_span_s=float(span_h) * 3600.0,
@@ -412,9 +411,9 @@ def format_summary(s: dict) -> str:
     lines.append(f"{'ellipsoid':>10} {'expected':>9} {'state (6-d)':>12} {'position (3-d)':>15} "
                  f"{'elements (6-d)':>15} {'likelihood':>11} {'+-1 sigma':>10}")
     for k, c in s["coverage"].items():
-        extra = "".join(f"{100 * c[key]:14.1f}%" if key in c else f"{'-':>15}"
-                        for key in ("elements_6d",))
-        extra += f"{100 * c['likelihood_ratio_6d']:10.1f}%" if "likelihood_ratio_6d" in c else f"{'-':>11}"
+        el, lr = c.get("elements_6d"), c.get("likelihood_ratio_6d")
+        extra = (f"{100 * el:14.1f}%" if el is not None else f"{'-':>15}") + \
+                (f"{100 * lr:10.1f}%" if lr is not None else f"{'-':>11}")
         lines.append(f"{k + ' sigma':>10} {100 * c['expected']:8.1f}% {100 * c['state_6d']:11.1f}% "
                      f"{100 * c['position_3d']:14.1f}% {extra} {100 * c['binomial_sigma']:9.1f}%")
     b = s["bias_state"]

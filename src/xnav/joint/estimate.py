@@ -1,9 +1,12 @@
 """Joint orbit estimation: maximise a template-free pulse statistic over all six elements.
 
-The paper scans one element at a time with the other five fixed. Here the six
-osculating elements theta = (a, e, i, raan, argp, M) at the epoch t0 are fitted at once
-by Levenberg-Marquardt on analytic derivatives, with the statistic's own invariance to
-a constant phase shift playing the role of the phase-offset nuisance.
+The paper scans one element at a time with the other five fixed. Here the orbit at the
+epoch t0 is fitted at once by Levenberg-Marquardt on analytic derivatives, with the
+statistic's own invariance to a constant phase shift playing the role of the
+phase-offset nuisance (and, optionally, a clock-rate error as a fitted nuisance). The
+steps move theta = the GCRS state (r, v) at t0 (``coordinates="state"``, non-singular for
+every orbit) or the osculating elements (a, e, i, raan, argp, M); the result is reported
+in both. Below, "theta" is either.
 
 Statistic
 ---------
@@ -317,7 +320,7 @@ def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK
     mom = _chunk_moments(frac, dt, w, off, m, 2)
     ext = _chunk_moments(frac, dt, w, off, 2 * m, 0)[:, 0, :]
     nodes, fu, tau_ref, f_nodes = _chunk_geometry(ps, tc, h)
-    keep = keep_photons
+    keep = keep_photons           # the photons in chunk order, for the bootstrap
     return CompressedSet(ps.name, ps.group or ps.name, int(ps.mjdref), tc, h, nodes, fu,
                          tau_ref, mom, ext, float(w.sum()),
                          order if keep else None, off if keep else None,
