@@ -49,6 +49,21 @@ def command(name: str):
     return wrap
 
 
+def sigma_pair(text, option: str, *, allow_zero: bool = False) -> tuple[float, float]:
+    """``"POS_M,VEL_M_S"`` -> two floats (m, m/s), positive (or non-negative) and finite."""
+    try:
+        a, b = (float(x) for x in str(text).split(","))
+    except ValueError:
+        raise XnavError(f"{option} {text!r}: give two numbers position_m,velocity_m_s "
+                        "(e.g. 30000,30)") from None
+    ok = (a >= 0 and b >= 0) if allow_zero else (a > 0 and b > 0)
+    if not ok or not (a < 1e9 and b < 1e6):
+        raise XnavError(f"{option} {text!r}: both must be "
+                        f"{'non-negative' if allow_zero else 'positive'} and finite "
+                        "(position in m, velocity in m/s)")
+    return a, b
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, overwrite: bool = True):
     """Yield a temporary path beside ``path``; rename it to ``path`` on success only."""

@@ -38,7 +38,7 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
-from xnav.cli.common import command, parser
+from xnav.cli.common import command, parser, sigma_pair
 from xnav.errors import XnavError
 
 FOLDER = "rxte_b1509"
@@ -125,18 +125,6 @@ JOINT_HARMONICS = 16
 JOINT_CHUNK_S = 10.0
 
 
-def _pair(text, what):
-    try:
-        r, v = (float(x) for x in text.split(","))
-    except ValueError:
-        raise XnavError(f"--prior-sigma {text!r}: give two positive numbers "
-                        "position_m,velocity_m_s (e.g. 30000,30)") from None
-    if not (r > 0 and v > 0 and r < 1e9 and v < 1e6):
-        raise XnavError(f"--prior-sigma {text!r}: both sigmas must be positive and finite "
-                        f"({what})")
-    return r, v
-
-
 def _offset(text):
     try:
         off = [float(x) for x in text.split(",")]
@@ -166,7 +154,7 @@ def navigation_demo(args, say=print) -> dict:
     from xnav.simulate.scenario import Scenario, run_scenario
 
     off = _offset(args.offset)
-    prior_sigma = _pair(args.prior_sigma, "position in m, velocity in m/s")
+    prior_sigma = sigma_pair(args.prior_sigma, "--prior-sigma")
     full = args.full
     start = "2017-08-31T10:00:00" if full else (args.start or "2017-09-04T20:00:00")
     elements = PAPER_ELEMENTS_KM_DEG

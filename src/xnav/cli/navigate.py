@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 
-from xnav.cli.common import atomic_output, command, parser
+from xnav.cli.common import atomic_output, command, parser, sigma_pair
 
 
 def build_parser():
@@ -51,20 +51,6 @@ def build_parser():
     return p
 
 
-def _pair(text, option, allow_zero=False):
-    from xnav.errors import XnavError
-
-    try:
-        a, b = (float(x) for x in str(text).split(","))
-    except ValueError:
-        raise XnavError(f"{option} {text!r}: give two numbers position_m,velocity_m_s") from None
-    ok = (a >= 0 and b >= 0) if allow_zero else (a > 0 and b > 0)
-    if not ok or not (a < 1e9 and b < 1e6):
-        raise XnavError(f"{option} {text!r}: both must be {'non-negative' if allow_zero else 'positive'} "
-                        "and finite")
-    return a, b
-
-
 def _joint(args, cfg, prep) -> int:
     from pathlib import Path
 
@@ -74,11 +60,10 @@ def _joint(args, cfg, prep) -> int:
                        shared_offset=args.shared_offset, clock_drift=args.clock_drift,
                        bootstrap=int(args.bootstrap or 0), seed=cfg.seed,
                        prior_sigma=None if args.prior_sigma is None
-                       else _pair(args.prior_sigma, "--prior-sigma"),
+                       else sigma_pair(args.prior_sigma, "--prior-sigma"),
                        prior_fit=args.prior_fit, prior_inflate=args.prior_inflate,
                        prior_floor=(0.0, 0.0) if args.prior_floor is None
-                       else _pair(args.prior_floor, "--prior-floor", allow_zero=True))
-    st.validate()
+                       else sigma_pair(args.prior_floor, "--prior-floor", allow_zero=True))
     out = navigate_joint(prep, st, log=None if args.no_progress
                          else (lambda m: print(m, file=sys.stderr)))
     if args.output:

@@ -126,14 +126,13 @@ def orbit_partials(elements, mjdref: int, epoch: float, t_start: float, t_stop: 
         Elements,
         elements_to_state,
         jacobian_elements_to_state,
+        state_to_elements,
     )
     from xnav.orbit.propagator import ForceModel, propagate
     from xnav.trajectory import Trajectory
 
     force = ForceModel() if force is None else force
     if state is not None:
-        from xnav.orbit.elements import state_to_elements
-
         x0 = np.asarray(state, float).reshape(6)
         r0, v0 = x0[:3].copy(), x0[3:].copy()
         el = state_to_elements(r0, v0).as_array()

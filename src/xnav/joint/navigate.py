@@ -23,7 +23,7 @@ Instruments of one pulsar share a phase offset (and template) only with
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -45,7 +45,6 @@ class JointSettings:
     prior_inflate: float = 1.0
     prior_floor: tuple = (0.0, 0.0)
     max_iter: int = est.MAX_ITER
-    extra: dict = field(default_factory=dict)
 
     def validate(self) -> None:
         if not 1 <= int(self.harmonics) <= 64:
@@ -62,8 +61,7 @@ class JointSettings:
             raise XnavError("--prior-inflate and --prior-floor apply to --prior-fit only")
 
     def as_dict(self) -> dict:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()
-                if k != "extra"}
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
 
 
 def photon_sets(prep, stat: est.JointStatistic, settings: JointSettings) -> list:

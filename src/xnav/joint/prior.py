@@ -46,8 +46,8 @@ def prior_from_fit(source, mjdref: int, epoch: float, *, inflate: float = 1.0,
                    force=None, step: float = 60.0) -> tuple[Prior, dict]:
     """(Prior at ``epoch`` (TT s since ``mjdref``), a report dict) from fit-orbit output.
 
-    ``force``: the force model to propagate with (default: the fit's own terms, rebuilt
-    from its ``force_terms``, ``cd``, ``cr`` and ``area_to_mass_m2_kg``).
+    ``force``: the force model to propagate with (default: the fit's own, its
+    ``force_model`` with the fitted Cd and Cr).
     """
     from xnav.orbit.propagator import propagate
 
