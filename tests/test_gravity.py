@@ -187,6 +187,41 @@ def test_tabled_full_order_fill_equals_the_recursion(field):
                      accel_itrs(r, field.gm, field.radius, field.C, field.S, 70, 70))
 
 
+def test_interleaved_full_order_kernels_equal_the_filled_first_ones(field):
+    """The full-order kernels make each row of harmonics and take its degree's sums at once
+    (three rows live); filled first and summed after, the same operations in the same order:
+    the acceleration to rounding in the last bit (the vectorised reductions may pair terms
+    differently), at degrees 0, 1, 2, 12 and 70, at the poles, in LEO and at GEO. The
+    gradient's degree sums start from zero instead of running on, so it is equal to
+    rounding."""
+    from xnav.orbit.forces.harmonics import (_accel_prepared_filled, _fill_prepared,
+                                             accel_and_gradient_itrs_prepared,
+                                             accel_itrs_prepared_many)
+    K = prepare_coefficients(field.C, field.S, 70)
+    KG = field.prepared_gradient
+    rng = np.random.default_rng(12)
+    pts = np.vstack([random_points(rng, 12), [[0, 0, 6.9e6], [1e-3, 0, -6.9e6]],
+                     random_points(rng, 3, 4.2e7, 4.3e7)])
+    for n in (0, 1, 2, 12, 70):
+        many = accel_itrs_prepared_many(pts, field.gm, field.radius, K, n, n)
+        for k, r in enumerate(pts):
+            V, W = np.zeros((n + 3, n + 3)), np.zeros((n + 3, n + 3))
+            _fill_prepared(r, field.radius, K, n + 1, n + 1, V, W)
+            ref = _accel_prepared_filled(field.gm, field.radius, K, n, n, V, W)
+            a = accel_itrs_prepared(r, field.gm, field.radius, K, n, n)
+            assert np.abs(a - ref).max() <= 1e-15 * np.linalg.norm(ref), (n, r)
+            assert np.array_equal(many[k], a)
+            a2, G2 = accel_and_gradient_itrs_prepared(r, field.gm, field.radius, K, KG, n, n)
+            assert np.abs(a2 - a).max() <= 1e-15 * np.linalg.norm(a)
+            aU, GU = accel_and_gradient_itrs(r, field.gm, field.radius, field.C, field.S, n, n)
+            assert np.abs(G2 - GU).max() <= 1e-14 * np.abs(GU).max(), (n, r)
+    # the order-limited gradient keeps the filled-first path
+    for r in pts[:5]:
+        a3, G3 = accel_and_gradient_itrs_prepared(r, field.gm, field.radius, K, KG, 30, 20)
+        aU, GU = accel_and_gradient_itrs(r, field.gm, field.radius, field.C, field.S, 30, 20)
+        assert close(a3, aU) and np.abs(G3 - GU).max() <= 1e-14 * np.abs(GU).max()
+
+
 def test_gradient_against_central_differences(field):
     rng = np.random.default_rng(4)
     pts = np.vstack([random_points(rng, 8, 6.6e6, 8e6), [[0, 0, 6.9e6], [1.0, -2.0, -7.0e6]],

@@ -42,7 +42,10 @@ factors multiplied into C and S) ``accel_itrs_prepared`` ~8 us and ``accel_itrs_
 ~7 us per point; the gradient ~37 us, ~23 us prepared. Gravitas (EGM96, C++) took 27 us
 per point and Orekit ~55 us per call (through JPype) in the same run. The harmonics are
 filled degree by degree, orders innermost, so that the loops vectorise instead of
-waiting on the latency of the three-term recursion; ``fastmath`` is limited to
+waiting on the latency of the three-term recursion; at full order each row is summed
+as soon as it is made (:func:`_accel_full_order`), ~5.5-6.5 us for the prepared 70x70
+acceleration and ~19 us with the gradient (filled first: ~7.3 and ~23 us, the same run,
+this machine); ``fastmath`` is limited to
 contraction and reassociation (no ``nnan``/``ninf``), which changes results at the
 1e-16 level only.
 """
@@ -133,41 +136,43 @@ def _recursion_rows(ndeg, sq, isq, K):
         K[n, 8, 1] = s2n1
 
 
+@njit(cache=True, fastmath=_FM, inline="always")
+def _row_fill(n, kn, V1, W1, V2, W2, Vn, Wn, x0, y0, z0, rho2):
+    """Row n (every order m <= n) of the harmonics from rows n - 1 (``V1``, ``W1``) and
+    n - 2 (``V2``, ``W2``), the recursion factors read from ``kn = K[n]`` (rows 6-8 of the
+    prepared table): the forward-column recursion, the sub-diagonal and the sectoral term."""
+    An = kn[6]
+    Bn = kn[7]
+    for m in range(0, n - 1):
+        a = An[m] * z0
+        b = Bn[m] * rho2
+        Vn[m] = a * V1[m] - b * V2[m]
+        Wn[m] = a * W1[m] - b * W2[m]
+    a = kn[8, 1] * z0
+    Vn[n - 1] = a * V1[n - 1]
+    Wn[n - 1] = a * W1[n - 1]
+    c = kn[8, 0]
+    vp = V1[n - 1]
+    wp = W1[n - 1]
+    Vn[n] = c * (x0 * vp - y0 * wp)
+    Wn[n] = c * (x0 * wp + y0 * vp)
+
+
 @njit(cache=True, fastmath=_FM)
 def _harmonics_tabled(x, y, z, radius, ndeg, K, V, W):
     """:func:`_harmonics` at full order (every m <= n), the recursion factors read from
-    the prepared table (rows 6-8 of ``K``, :func:`prepare_coefficients`).
+    the prepared table (rows 6-8 of ``K``, :func:`prepare_coefficients`), row by row with
+    :func:`_row_fill`, the fill the interleaved kernels (:func:`_accel_full_order`) use.
 
     Why a second fill: with every order present the inner loop's trip count is n - 1,
     with no ``min`` against an order limit, and its factors are two contiguous rows instead
     of four gathered square roots; LLVM then vectorises it fully: 2.4 us instead of 3.8 us
-    at degree 71 (one core; the acceleration's 70x70 call from ~7.4 to ~5.5 us). The
-    values agree with :func:`_harmonics`' to rounding (z0 and rho2 multiply in last
-    instead of first: ``tests/test_gravity.py``)."""
+    at degree 71 (one core). The values agree with :func:`_harmonics`' to rounding (z0 and
+    rho2 multiply in last instead of first: ``tests/test_gravity.py``)."""
     x0, y0, z0, rho2 = _start_harmonics(x, y, z, radius, V, W)
     for n in range(1, ndeg + 1):
-        kn = K[n]
-        An = kn[6]
-        Bn = kn[7]
-        V1 = V[n - 1]
-        W1 = W[n - 1]
-        V2 = V[n - 2]
-        W2 = W[n - 2]
-        Vn = V[n]
-        Wn = W[n]
-        for m in range(0, n - 1):
-            a = An[m] * z0
-            b = Bn[m] * rho2
-            Vn[m] = a * V1[m] - b * V2[m]
-            Wn[m] = a * W1[m] - b * W2[m]
-        a = kn[8, 1] * z0
-        Vn[n - 1] = a * V1[n - 1]
-        Wn[n - 1] = a * W1[n - 1]
-        c = kn[8, 0]
-        vp = V1[n - 1]
-        wp = W1[n - 1]
-        Vn[n] = c * (x0 * vp - y0 * wp)
-        Wn[n] = c * (x0 * wp + y0 * vp)
+        _row_fill(n, K[n], V[n - 1], W[n - 1], V[n - 2], W[n - 2], V[n], W[n], x0, y0, z0,
+                  rho2)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -377,35 +382,32 @@ def prepare_coefficients(C, S, nmax):
     return K
 
 
-@njit(cache=True, fastmath=_FM)
-def _accel_prepared_filled(gm, radius, K, nmax, mmax, V, W):
-    ax = 0.0
-    ay = 0.0
-    az = 0.0
-    for n in range(nmax, -1, -1):
-        Vn = V[n + 1]
-        Wn = W[n + 1]
-        k = K[n]
-        c1 = k[0]
-        s1 = k[1]
-        cm = k[2]
-        sm = k[3]
-        c0 = k[4]
-        s0 = k[5]
-        sx = -c1[0] * Vn[1]
-        sy = -c1[0] * Wn[1]
-        sz = -c0[0] * Vn[0]
-        for m in range(1, min(n, mmax) + 1):
-            vp = Vn[m + 1]
-            wp = Wn[m + 1]
-            vm = Vn[m - 1]
-            wm = Wn[m - 1]
-            sx += -c1[m] * vp - s1[m] * wp + cm[m] * vm + sm[m] * wm
-            sy += -c1[m] * wp + s1[m] * vp - cm[m] * wm + sm[m] * vm
-            sz -= c0[m] * Vn[m] + s0[m] * Wn[m]
-        ax += sx
-        ay += sy
-        az += sz
+@njit(cache=True, fastmath=_FM, inline="always")
+def _row_accel_sum(Vn, Wn, k, mtop):
+    """Degree n's terms of the acceleration (x, y, z, without GM / 2R^2), orders 0..mtop,
+    from row n + 1 of the harmonics (``Vn``, ``Wn``) and ``k = K[n]`` (rows 0-5)."""
+    c1 = k[0]
+    s1 = k[1]
+    cm = k[2]
+    sm = k[3]
+    c0 = k[4]
+    s0 = k[5]
+    sx = -c1[0] * Vn[1]
+    sy = -c1[0] * Wn[1]
+    sz = -c0[0] * Vn[0]
+    for m in range(1, mtop + 1):
+        vp = Vn[m + 1]
+        wp = Wn[m + 1]
+        vm = Vn[m - 1]
+        wm = Wn[m - 1]
+        sx += -c1[m] * vp - s1[m] * wp + cm[m] * vm + sm[m] * wm
+        sy += -c1[m] * wp + s1[m] * vp - cm[m] * wm + sm[m] * vm
+        sz -= c0[m] * Vn[m] + s0[m] * Wn[m]
+    return sx, sy, sz
+
+
+@njit(cache=True, fastmath=_FM, inline="always")
+def _scaled(gm, radius, ax, ay, az):
     f = 0.5 * gm / (radius * radius)
     out = np.empty(3)
     out[0] = f * ax
@@ -415,9 +417,67 @@ def _accel_prepared_filled(gm, radius, K, nmax, mmax, V, W):
 
 
 @njit(cache=True, fastmath=_FM)
+def _accel_prepared_filled(gm, radius, K, nmax, mmax, V, W):
+    """The acceleration from filled harmonics (rows 1..nmax + 1 of ``V``, ``W``), the
+    degrees summed from the highest down."""
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    for n in range(nmax, -1, -1):
+        sx, sy, sz = _row_accel_sum(V[n + 1], W[n + 1], K[n], min(n, mmax))
+        ax += sx
+        ay += sy
+        az += sz
+    return _scaled(gm, radius, ax, ay, az)
+
+
+@njit(cache=True, fastmath=_FM)
+def _accel_full_order(r, gm, radius, K, nmax):
+    """The full-order (m <= n) acceleration with the fill and the sum interleaved: row
+    n + 1 of the harmonics is made (:func:`_row_fill`) and degree n's sum
+    (:func:`_row_accel_sum`) taken from it at once, so only three rows are live, held in
+    ``V``, ``W`` (3, nmax + 3) and addressed by index in turn; the degree sums wait in
+    ``part`` (nmax + 1, 3) and are added from the highest degree down, the order of
+    :func:`_accel_prepared_filled`.
+
+    Why: filled first, the 72 x 72 rows of V and W (83 kB) leave the 32 kB L1 cache before
+    the sum reads them back; interleaved, each row is read while it is still there. The
+    same operations in the same order, so the same result to the last bit or so
+    (``tests/test_gravity.py``), ~25 % faster (70x70 with the degree known only at run
+    time, as the propagator calls it: 7.2 -> 5.4 us a call, one core, ``thread_time``,
+    the same run). The rows are indexed (``V[j]``) rather than rotated as views: rotated
+    views compiled no faster than the filled-first kernel, nor buffers passed in by the
+    caller (allocated here, where LLVM sees them fresh)."""
+    V = np.empty((3, nmax + 3))
+    W = np.empty((3, nmax + 3))
+    part = np.empty((nmax + 1, 3))
+    x0, y0, z0, rho2 = _start_harmonics(r[0], r[1], r[2], radius, V, W)
+    j1 = 0
+    j2 = 2
+    jn = 1
+    for n in range(1, nmax + 2):
+        _row_fill(n, K[n], V[j1], W[j1], V[j2], W[j2], V[jn], W[jn], x0, y0, z0, rho2)
+        sx, sy, sz = _row_accel_sum(V[jn], W[jn], K[n - 1], n - 1)
+        part[n - 1, 0] = sx
+        part[n - 1, 1] = sy
+        part[n - 1, 2] = sz
+        j2, j1, jn = j1, jn, j2
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    for n in range(nmax, -1, -1):
+        ax += part[n, 0]
+        ay += part[n, 1]
+        az += part[n, 2]
+    return _scaled(gm, radius, ax, ay, az)
+
+
+@njit(cache=True, fastmath=_FM)
 def accel_itrs_prepared(r, gm, radius, K, nmax, mmax):
     """:func:`accel_itrs` with ``K = prepare_coefficients(C, S, nmax_K)``, nmax <= nmax_K."""
     mmax = min(mmax, nmax)
+    if mmax == nmax:
+        return _accel_full_order(r, gm, radius, K, nmax)
     V = np.empty((nmax + 3, nmax + 3))
     W = np.empty((nmax + 3, nmax + 3))
     _fill_prepared(r, radius, K, nmax + 1, mmax + 1, V, W)
@@ -428,9 +488,13 @@ def accel_itrs_prepared(r, gm, radius, K, nmax, mmax):
 def accel_itrs_prepared_many(r, gm, radius, K, nmax, mmax):
     """:func:`accel_itrs_prepared` at each row of ``r`` (N, 3)."""
     mmax = min(mmax, nmax)
+    out = np.empty((r.shape[0], 3))
+    if mmax == nmax:
+        for i in range(r.shape[0]):
+            out[i] = _accel_full_order(r[i], gm, radius, K, nmax)
+        return out
     V = np.empty((nmax + 3, nmax + 3))
     W = np.empty((nmax + 3, nmax + 3))
-    out = np.empty((r.shape[0], 3))
     for i in range(r.shape[0]):
         _fill_prepared(r[i], radius, K, nmax + 1, mmax + 1, V, W)
         out[i] = _accel_prepared_filled(gm, radius, K, nmax, mmax, V, W)
@@ -470,44 +534,90 @@ def prepare_gradient_coefficients(C, S, nmax):
     return KG
 
 
+@njit(cache=True, fastmath=_FM, inline="always")
+def _row_gradient_sum(Vn, Wn, k, mtop):
+    """Degree n's terms of the gradient's five ladder sums (d+d+, d+d-, d+dz, d-d-, d-dz),
+    orders 0..mtop, from row n + 2 of the harmonics and ``k = KG[n]``."""
+    kpp = k[0]
+    kpm = k[1]
+    kpz = k[2]
+    kmm = k[3]
+    kmz = k[4]
+    gpp = kpp[0] * complex(Vn[2], Wn[2])
+    gpm = kpm[0] * complex(Vn[0], Wn[0])
+    gpz = kpz[0] * complex(Vn[1], Wn[1])
+    gmm = kmm[0] * complex(Vn[2], -Wn[2])
+    gmz = kmz[0] * complex(Vn[1], -Wn[1])
+    if mtop >= 1:
+        gpp += kpp[1] * complex(Vn[3], Wn[3])
+        gpm += kpm[1] * complex(Vn[1], Wn[1])
+        gpz += kpz[1] * complex(Vn[2], Wn[2])
+        gmm += kmm[1] * complex(Vn[1], -Wn[1])
+        gmz += kmz[1] * complex(Vn[0], Wn[0])
+    for m in range(2, mtop + 1):
+        gpp += kpp[m] * complex(Vn[m + 2], Wn[m + 2])
+        gpm += kpm[m] * complex(Vn[m], Wn[m])
+        gpz += kpz[m] * complex(Vn[m + 1], Wn[m + 1])
+        gmm += kmm[m] * complex(Vn[m - 2], Wn[m - 2])
+        gmz += kmz[m] * complex(Vn[m - 1], Wn[m - 1])
+    return gpp, gpm, gpz, gmm, gmz
+
+
+@njit(cache=True, fastmath=_FM)
+def _accel_and_gradient_full_order(r, gm, radius, K, KG, nmax):
+    """:func:`_accel_full_order` with the gradient: row n of the harmonics (n <= nmax + 2)
+    gives the acceleration's sum of degree n - 1 and the gradient's of degree n - 2 as soon
+    as it is made; both sets of degree sums are added from the highest degree down."""
+    V = np.empty((3, nmax + 4))
+    W = np.empty((3, nmax + 4))
+    part = np.empty((nmax + 1, 3))
+    gpart = np.empty((nmax + 1, 5), dtype=np.complex128)
+    x0, y0, z0, rho2 = _start_harmonics(r[0], r[1], r[2], radius, V, W)
+    j1 = 0
+    j2 = 2
+    jn = 1
+    for n in range(1, nmax + 3):
+        _row_fill(n, K[n], V[j1], W[j1], V[j2], W[j2], V[jn], W[jn], x0, y0, z0, rho2)
+        if n - 1 <= nmax:
+            sx, sy, sz = _row_accel_sum(V[jn], W[jn], K[n - 1], n - 1)
+            part[n - 1, 0] = sx
+            part[n - 1, 1] = sy
+            part[n - 1, 2] = sz
+        if n >= 2:
+            g = _row_gradient_sum(V[jn], W[jn], KG[n - 2], n - 2)
+            for q in range(5):
+                gpart[n - 2, q] = g[q]
+        j2, j1, jn = j1, jn, j2
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    gs = np.zeros(5, dtype=np.complex128)
+    for n in range(nmax, -1, -1):
+        ax += part[n, 0]
+        ay += part[n, 1]
+        az += part[n, 2]
+        for q in range(5):
+            gs[q] += gpart[n, q]
+    return (_scaled(gm, radius, ax, ay, az),
+            _gradient_tensor(gm / (radius * radius * radius), gs[0], gs[1], gs[2], gs[3],
+                             gs[4]))
+
+
 @njit(cache=True, fastmath=_FM)
 def accel_and_gradient_itrs_prepared(r, gm, radius, K, KG, nmax, mmax):
     """:func:`accel_and_gradient_itrs` with prepared coefficients (``prepare_coefficients``
     and ``prepare_gradient_coefficients`` of the same field, degree >= nmax)."""
     mmax = min(mmax, nmax)
+    if mmax == nmax:
+        return _accel_and_gradient_full_order(r, gm, radius, K, KG, nmax)
     V = np.empty((nmax + 3, nmax + 3))
     W = np.empty((nmax + 3, nmax + 3))
     _fill_prepared(r, radius, K, nmax + 2, mmax + 2, V, W)
     acc = _accel_prepared_filled(gm, radius, K, nmax, mmax, V, W)
-    gpp = 0j
-    gpm = 0j
-    gmm = 0j
-    gpz = 0j
-    gmz = 0j
+    gs = np.zeros(5, dtype=np.complex128)
     for n in range(nmax, -1, -1):
-        Vn = V[n + 2]
-        Wn = W[n + 2]
-        k = KG[n]
-        kpp = k[0]
-        kpm = k[1]
-        kpz = k[2]
-        kmm = k[3]
-        kmz = k[4]
-        gpp += kpp[0] * complex(Vn[2], Wn[2])
-        gpm += kpm[0] * complex(Vn[0], Wn[0])
-        gpz += kpz[0] * complex(Vn[1], Wn[1])
-        gmm += kmm[0] * complex(Vn[2], -Wn[2])
-        gmz += kmz[0] * complex(Vn[1], -Wn[1])
-        if n >= 1 and mmax >= 1:
-            gpp += kpp[1] * complex(Vn[3], Wn[3])
-            gpm += kpm[1] * complex(Vn[1], Wn[1])
-            gpz += kpz[1] * complex(Vn[2], Wn[2])
-            gmm += kmm[1] * complex(Vn[1], -Wn[1])
-            gmz += kmz[1] * complex(Vn[0], Wn[0])
-        for m in range(2, min(n, mmax) + 1):
-            gpp += kpp[m] * complex(Vn[m + 2], Wn[m + 2])
-            gpm += kpm[m] * complex(Vn[m], Wn[m])
-            gpz += kpz[m] * complex(Vn[m + 1], Wn[m + 1])
-            gmm += kmm[m] * complex(Vn[m - 2], Wn[m - 2])
-            gmz += kmz[m] * complex(Vn[m - 1], Wn[m - 1])
-    return acc, _gradient_tensor(gm / (radius * radius * radius), gpp, gpm, gpz, gmm, gmz)
+        g = _row_gradient_sum(V[n + 2], W[n + 2], KG[n], min(n, mmax))
+        for q in range(5):
+            gs[q] += g[q]
+    return acc, _gradient_tensor(gm / (radius * radius * radius), gs[0], gs[1], gs[2], gs[3],
+                                 gs[4])
