@@ -57,6 +57,38 @@ def test_engine_bootstrap_weights_match_naive(toy):
     assert not np.allclose(fast, eng.evaluate(trajs[:6]), rtol=1e-4)
 
 
+@pytest.mark.parametrize("stat", [Statistic("chi2", 50), Statistic("z2", n_harmonics=2)],
+                         ids=["chi2", "z2"])
+def test_candidates_models_made_in_blocks_of_chunks(toy, stat, monkeypatch):
+    """The candidates' per-chunk models are made a block of chunks at a time (so that a
+    month's millions of chunks times 126 candidates are never held at once): with blocks
+    of 7 chunks (the block edges falling inside the bootstrap pass's photon blocks too)
+    the same histograms to the count, the same bootstrap replicates, and the Fourier
+    statistic to rounding, as with all chunks in one block."""
+    import xnav.sepo.engine as E
+    sc, ref, trajs, phase = toy
+    eng = SignificanceEngine.build(sc.t, phase, sc.geometry(), ref, stat, edge_candidates=trajs)
+    assert eng.t_centre.size > 50
+    one = eng.evaluate(trajs)
+    rep_one = eng.evaluate_replicates(trajs, [np.random.default_rng(s) for s in (1, 2)],
+                                      block=5000)
+    hist_one = eng.histograms(trajs) if stat.kind == "chi2" else eng.harmonic_sums(trajs)
+    monkeypatch.setattr(E, "COEFFICIENT_BLOCK_BYTES", 24 * len(trajs) * 7)
+    blocks = list(E._CoefficientBlocks(eng, trajs).blocks())
+    assert len(blocks) == -(-eng.t_centre.size // 7)
+    rep = eng.evaluate_replicates(trajs, [np.random.default_rng(s) for s in (1, 2)],
+                                  block=5000)
+    if stat.kind == "chi2":
+        np.testing.assert_array_equal(eng.histograms(trajs), hist_one)
+        np.testing.assert_array_equal(eng.evaluate(trajs), one)
+        np.testing.assert_array_equal(rep[0], rep_one[0])
+        np.testing.assert_array_equal(rep[1], rep_one[1])
+    else:
+        np.testing.assert_allclose(eng.harmonic_sums(trajs), hist_one, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(eng.evaluate(trajs), one, rtol=1e-12)
+        np.testing.assert_allclose(rep[1], rep_one[1], rtol=1e-12)
+
+
 def test_statistics_agree_with_profile_module():
     """The navigator's own statistics are those of xnav.profile (same definitions)."""
     profile = pytest.importorskip("xnav.profile")

@@ -98,6 +98,10 @@ TWO_PI = 2.0 * math.pi
 # eccentricity harmonics at 2x that frequency and small amplitude.
 OMEGA_SAFETY = 2.0
 MIN_HALF_LENGTH_S = 1e-3
+#: the candidates' per-chunk shift models (a, b, c: 24 bytes a candidate and chunk) are
+#: made and used this many bytes' worth of chunks at a time: a month of POLAR has ~4e6
+#: chunks, and 126 candidates' models at once would be 12 GB
+COEFFICIENT_BLOCK_BYTES = 48 << 20
 MAX_HALF_LENGTH_S = 60.0
 
 
@@ -808,26 +812,18 @@ class SignificanceEngine:
         per-photon multiplicity array is kept (the uniforms are drawn ``block`` photons
         at a time). Fourier statistics (and weighted engines) take one
         :meth:`resampled` engine per replicate."""
-        a, b, c = self.coefficients(trajectories)
         k_n = len(trajectories)
         n_rep = len(generators)
         if self.stat.kind != "chi2" or not self.unit:
-            values = self.evaluate_coefficients(a, b, c)
+            values = self.evaluate(trajectories)
             reps = np.empty((n_rep, k_n))
             for r, g in enumerate(generators):
-                reps[r] = self.resampled(g, block).evaluate_coefficients(a, b, c)
+                reps[r] = self.resampled(g, block).evaluate(trajectories)
             return values, reps
         n_bins = int(self.stat.n_bins)
-        # (K, J) -> (J, K) one array at a time, so that the 3 x 8 K J bytes (160 MB for 126
-        # candidates on the 5-day HE file's 53,374 chunks) are not held twice
-        at = np.ascontiguousarray(a.T)
-        del a
-        bt = np.ascontiguousarray(b.T)
-        del b
-        ct = np.ascontiguousarray(c.T)
-        del c
         off = self.off
         nchunk = off.size - 1
+        coef = _CoefficientBlocks(self, trajectories)
         parts = np.zeros((2 * nb.get_num_threads(), k_n, n_bins, n_rep + 1))
         u = np.empty((n_rep, 0))
         pool = None
@@ -849,8 +845,10 @@ class SignificanceEngine:
                         g.random(out=u[r])
                 else:  # numpy draws without the GIL: the generators fill their rows in parallel
                     list(pool.map(lambda r, u=u: generators[r].random(out=u[r]), range(n_rep)))
-                _chi2_hists_replicates(self.words, self.half_length, u, s0, off, j0, j1,
-                                       at, bt, ct, n_bins, _POISSON1_CDF, parts)
+                for c0, c1, at, bt, ct in coef.transposed(j0, j1):
+                    _chi2_hists_replicates(self.words, self.half_length, u, s0,
+                                           off[c0:c1 + 1], 0, c1 - c0, at, bt, ct, n_bins,
+                                           _POISSON1_CDF, parts)
                 j0 = j1
         finally:
             if pool is not None:
@@ -870,47 +868,74 @@ class SignificanceEngine:
         self._tau_ref = np.einsum("ij,ij->i", r_ref, self._u)
 
     # ---------------------------------------------------------------- evaluation
-    def coefficients(self, trajectories: Sequence[Trajectory]):
-        """Per-chunk quadratic phase-shift models ``(a, b, c)``, each (K, J), cycles."""
+    def coefficients(self, trajectories: Sequence[Trajectory], j0: int = 0,
+                     j1: int | None = None):
+        """Per-chunk quadratic phase-shift models ``(a, b, c)``, each (K, j1 - j0), cycles,
+        of chunks ``j0 .. j1 - 1`` (default: all)."""
+        j1 = self.t_centre.size if j1 is None else int(j1)
         k_n = len(trajectories)
-        nchunk = self.t_centre.size
+        nchunk = j1 - j0
         a = np.empty((k_n, nchunk))
         b = np.empty((k_n, nchunk))
         c = np.empty((k_n, nchunk))
-        h = self._h_nodes
+        h = self._h_nodes[j0:j1]
+        nodes = self._nodes[3 * j0:3 * j1]
+        u = self._u[3 * j0:3 * j1]
+        f = self._f[3 * j0:3 * j1]
+        tau = self._tau_ref[3 * j0:3 * j1]
         for k, traj in enumerate(trajectories):
-            r, _ = traj.interpolate(self._nodes, mjdref=self.mjdref)
-            dphi = (self._f * (np.einsum("ij,ij->i", r, self._u) - self._tau_ref)).reshape(-1, 3)
+            r, _ = traj.interpolate(nodes, mjdref=self.mjdref)
+            dphi = (f * (np.einsum("ij,ij->i", r, u) - tau)).reshape(-1, 3)
             a[k] = dphi[:, 1]
             b[k] = (dphi[:, 2] - dphi[:, 0]) / (2.0 * h)
             c[k] = (dphi[:, 2] - 2.0 * dphi[:, 1] + dphi[:, 0]) / (h * h)
         return a, b, c
 
-    def evaluate_coefficients(self, a, b, c) -> np.ndarray:
-        """Statistic for each candidate given its per-chunk shift models."""
-        a = np.ascontiguousarray(a)
-        b = np.ascontiguousarray(b)
-        c = np.ascontiguousarray(c)
+    def _accumulate(self, a, b, c, j0: int = 0):
+        """Chunks ``j0 .. j0 + J - 1``' share of each candidate's histogram (chi2: (K,
+        n_bins), exact counts) or harmonic sums (Fourier: (K, M))."""
+        j1 = j0 + a.shape[1]
         if self.stat.kind == "chi2":
-            hists = _chi2_call(self, a, b, c, int(self.stat.n_bins))
-            return from_hist_or_sums(self.stat, hist=hists)
-        sums = _fourier(self._moments, a, b, c)
-        return from_hist_or_sums(self.stat, sums=sums, total=np.full(a.shape[0], self.total))
+            return _chi2_hists(self.words, self.half_length, self._w, self._pre, self.unit,
+                               self.off[j0:j1 + 1], np.ascontiguousarray(a.T),
+                               np.ascontiguousarray(b.T), np.ascontiguousarray(c.T),
+                               int(self.stat.n_bins), 4 * nb.get_num_threads())
+        return _fourier(self._moments[j0:j1], np.ascontiguousarray(a),
+                        np.ascontiguousarray(b), np.ascontiguousarray(c))
+
+    def _statistic(self, acc, k_n: int) -> np.ndarray:
+        if self.stat.kind == "chi2":
+            return from_hist_or_sums(self.stat, hist=acc)
+        return from_hist_or_sums(self.stat, sums=acc, total=np.full(k_n, self.total))
+
+    def _accumulated(self, trajectories: Sequence[Trajectory]):
+        """Histograms or harmonic sums of the candidates, their per-chunk models made a
+        block of chunks at a time (:data:`COEFFICIENT_BLOCK_BYTES`): the same counts as
+        all chunks at once (chi2: integer counts, exact; Fourier: to rounding)."""
+        acc = None
+        for j0, _, a, b, c in _CoefficientBlocks(self, trajectories).blocks():
+            part = self._accumulate(a, b, c, j0)
+            acc = part if acc is None else acc + part
+        return acc
+
+    def evaluate_coefficients(self, a, b, c) -> np.ndarray:
+        """Statistic for each candidate given its per-chunk shift models (all chunks)."""
+        return self._statistic(self._accumulate(a, b, c), a.shape[0])
 
     def histograms(self, trajectories: Sequence[Trajectory]) -> np.ndarray:
         """n-bin profiles (K, n_bins) of the candidates (chi2 engines only)."""
+        if self.stat.kind == "chi2":
+            return self._accumulated(trajectories)
         a, b, c = self.coefficients(trajectories)
-        return _chi2_call(self, a, b, c, int(self.stat.n_bins if self.stat.kind == "chi2" else 32))
+        return _chi2_call(self, a, b, c, 32)
 
     def harmonic_sums(self, trajectories: Sequence[Trajectory]) -> np.ndarray:
         """Harmonic sums C_m (K, M) of the candidates (Fourier engines only); with the
         per-chunk coefficients they give analytic derivatives for a joint fit."""
-        a, b, c = self.coefficients(trajectories)
-        return _fourier(self._moments, a, b, c)
+        return self._accumulated(trajectories)
 
     def evaluate(self, trajectories: Sequence[Trajectory]) -> np.ndarray:
-        a, b, c = self.coefficients(trajectories)
-        return self.evaluate_coefficients(a, b, c)
+        return self._statistic(self._accumulated(trajectories), len(trajectories))
 
     def error_bound(self, trajectories: Sequence[Trajectory], value: float) -> float:
         """The relative-error bound for this batch (derivative bounds from its orbits)."""
@@ -923,6 +948,41 @@ class SignificanceEngine:
             sums = self.harmonic_sums([self.reference])[0]
         return relative_error_bound(self.stat, self.half_length, *d, total=self.total,
                                     value=value, hist=frac_hist, sums=sums, t_abs=self.t_abs)
+
+
+class _CoefficientBlocks:
+    """An engine's chunks in blocks whose candidates' models (a, b, c) fit in
+    :data:`COEFFICIENT_BLOCK_BYTES`; one block (all chunks) where they fit at once."""
+
+    def __init__(self, engine: SignificanceEngine, trajectories: Sequence[Trajectory]):
+        self.engine = engine
+        self.trajectories = trajectories
+        self.nchunk = int(engine.t_centre.size)
+        self.step = max(1, COEFFICIENT_BLOCK_BYTES // (24 * max(1, len(trajectories))))
+        self._cache = None  # the last block made, (c0, c1, at, bt, ct)
+
+    def blocks(self):
+        """(j0, j1, a, b, c) per block, a, b, c (K, j1 - j0)."""
+        for j0 in range(0, max(self.nchunk, 1), self.step):
+            j1 = min(self.nchunk, j0 + self.step)
+            yield (j0, j1, *self.engine.coefficients(self.trajectories, j0, j1))
+
+    def transposed(self, j0: int, j1: int):
+        """(c0, c1, aT, bT, cT), (c1 - c0, K) each, covering chunks j0 .. j1 - 1, the
+        blocks made once each as the caller walks the chunks in order."""
+        c0 = j0
+        while c0 < j1:
+            b0 = (c0 // self.step) * self.step
+            if self._cache is None or self._cache[0] != b0:
+                b1 = min(self.nchunk, b0 + self.step)
+                a, b, c = self.engine.coefficients(self.trajectories, b0, b1)
+                self._cache = (b0, b1, np.ascontiguousarray(a.T), np.ascontiguousarray(b.T),
+                               np.ascontiguousarray(c.T))
+                del a, b, c
+            b0, b1, at, bt, ct = self._cache
+            c1 = min(j1, b1)
+            yield c0, c1, at[c0 - b0:c1 - b0], bt[c0 - b0:c1 - b0], ct[c0 - b0:c1 - b0]
+            c0 = c1
 
 
 def _chi2_call(engine, a, b, c, n_bins):
