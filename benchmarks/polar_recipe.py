@@ -17,7 +17,8 @@ The recipe: the six scans about the true elements, each element free with the ot
 five held (``max_iterations = 0``, the paper's own setting; ``--passes P`` > 0 runs the
 Gauss-Seidel passes from the seed's prior instead), the paper's grids, ``--bootstrap``
 replicates. Prints and writes OUTDIR/recipe.json: each element's error and quoted
-1-sigma, the wall and CPU time of the write and of the recipe.
+1-sigma, the position and velocity error at t0 with the quoted state covariance (the six
+sigmas independent), the wall and CPU time of the write and of the recipe.
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ def main():
 
     from xnav.joint import distributed as dist
     from xnav.joint.campaign import default_settings
-    from xnav.orbit.elements import state_to_elements
+    from xnav.orbit.elements import (Elements, elements_to_state, jacobian_elements_to_state,
+                                     state_to_elements)
     from xnav.sepo.config import config_from_tables
     from xnav.sepo.pipeline import prepare
     from xnav.sepo.scan import DISPLAY, ELEMENTS
@@ -136,14 +138,27 @@ def main():
     sig = np.asarray(res.sigma)
     rows = {n: {"error": float(err[k] * DISPLAY[n][1]), "sigma": float(sig[k] * DISPLAY[n][1]),
                 "unit": DISPLAY[n][0]} for k, n in enumerate(ELEMENTS)}
+    # the answer at t0 against the truth, and the recipe's quoted state covariance with the
+    # six sigmas taken as independent (as the paper quotes them; table4_seeds.recipe_rows)
+    e_est = Elements.from_array(np.asarray(res.estimate, dtype=np.float64))
+    r_est, v_est = elements_to_state(e_est)
+    r_tru, v_tru = elements_to_state(truth_el)
+    jac = jacobian_elements_to_state(e_est)
+    cov = jac @ np.diag(sig ** 2) @ jac.T
+    pos_err = float(np.linalg.norm(r_est - r_tru))
+    vel_err = float(np.linalg.norm(v_est - v_tru))
+    axis = float(np.sqrt(np.max(np.linalg.eigvalsh(cov[:3, :3]))))
     rec = {"seed": args.seed, "background_scale": args.background_scale, "events": ev,
            "passes": args.passes, "bootstrap": args.bootstrap, "converged": bool(res.converged),
            "message": res.message, "elements": rows, "recipe_wall_s": wall,
-           "recipe_cpu_s": cpu}
+           "recipe_cpu_s": cpu, "position_error_m": pos_err, "velocity_error_m_s": vel_err,
+           "state_covariance": cov.tolist(), "position_sigma_largest_axis_m": axis}
     (out / "recipe.json").write_text(json.dumps(rec, indent=1, default=float))
     for n, r in rows.items():
         print(f"{n:>5}: error {r['error']:+.4g} {r['unit']}, quoted 1-sigma {r['sigma']:.4g}, "
               f"3-sigma {3 * r['sigma']:.4g}  ({abs(r['error']) / r['sigma'] if r['sigma'] > 0 else math.inf:.2f} sigma)")
+    print(f"at t0: {pos_err / 1e3:.2f} km, {vel_err:.2f} m/s from the truth; quoted position "
+          f"1-sigma (largest axis, the elements independent) {axis / 1e3:.2f} km")
     print(f"{res.message}; recipe {wall:.0f} s wall, {cpu:.0f} s CPU")
 
 

@@ -114,7 +114,7 @@ def build(folder) -> str:
             return f"{100 * t[w]['mean']:+.2f} +- {100 * t[w]['se']:.2f} %"
 
         need = "-" if w == "0" or not np.isfinite(tr[w]["seeds_needed"]) else \
-            f"{tr[w]['seeds_needed']:.0f}"
+            f"{max(2, math.ceil(tr[w]['seeds_needed']))}"
         pc = "-" if w == "0" else f"{100 * (PAPER_3SIGMA_M[w] / p0 - 1):+.1f} %"
         bc = "-" if w == "0" else f"{100 * BOUND_CHANGE[w]:+.2f} %"
         lines.append(f"| {w} % | {PAPER_3SIGMA_M[w]} m | {pc} | {bc} | {q3(rec)} | {sc3(rec)} | "
