@@ -443,9 +443,10 @@ def _accel_full_order(r, gm, radius, K, nmax):
     Why: filled first, the 72 x 72 rows of V and W (83 kB) leave the 32 kB L1 cache before
     the sum reads them back; interleaved, each row is read while it is still there. The
     same operations in the same order, so the same result to the last bit or so
-    (``tests/test_gravity.py``), ~25 % faster (70x70 with the degree known only at run
-    time, as the propagator calls it: 7.2 -> 5.4 us a call, one core, ``thread_time``,
-    the same run). The rows are indexed (``V[j]``) rather than rotated as views: rotated
+    (``tests/test_gravity.py``), ~15-25 % faster (70x70 with the degree known only at run
+    time, as the propagator calls it, through :func:`accel_itrs_prepared`: 7.2-7.8 ->
+    6.1-6.5 us a call, one core, ``thread_time``, the same runs; the 5-day propagation's
+    integration 0.81-0.88 -> 0.69-0.76 s). The rows are indexed (``V[j]``) rather than rotated as views: rotated
     views compiled no faster than the filled-first kernel, nor buffers passed in by the
     caller (allocated here, where LLVM sees them fresh)."""
     V = np.empty((3, nmax + 3))
