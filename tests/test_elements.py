@@ -12,6 +12,7 @@ from xnav.errors import XnavError
 from xnav.orbit.elements import (
     PAPER_ELEMENTS_2017_09_05,
     Elements,
+    element_difference,
     EquinoctialElements,
     elements_to_equinoctial_many,
     elements_to_state,
@@ -278,3 +279,18 @@ def test_against_orekit_keplerian_orbit(orekit):
         # row by row; xnav inverts the 6x6 numerically (condition ~1/e): measured <= 2e-11
         rel = np.abs(Ji - Ji_o).max(axis=1) / np.abs(Ji_o).max(axis=1)
         assert rel.max() < 1e-9, rel
+
+
+def test_element_difference_wraps_the_angles():
+    """An estimate at M = 2 pi - 0.18 of a truth at M = 0 (POLAR's month scenario starts at
+    M = 0) is 0.18 rad off, not 6.1: the chi-square of the truth in the element covariance
+    (xnav campaign's ``chi2_elements``) was 4.9e8 on such a seed."""
+    truth = np.array([6771e3, 7e-4, 0.747, 2.0944, 0.5236, 0.0])
+    est = np.array([6771011.4, 5e-4, 0.7466, 2.0943, 0.7045, 2 * np.pi - 0.181])
+    d = element_difference(est, truth)
+    np.testing.assert_allclose(d, [11.4, -2e-4, -4e-4, -1e-4, 0.1809, -0.181], atol=1e-9)
+    # many at once, and a and e are never wrapped
+    dd = element_difference(np.vstack([est, truth]), np.vstack([truth, est]))
+    np.testing.assert_allclose(dd[0], d)
+    np.testing.assert_allclose(dd[1], -d, atol=1e-12)
+    assert element_difference([7e6, 0.5, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0])[0] == 7e6

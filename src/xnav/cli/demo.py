@@ -371,7 +371,7 @@ def joint_navigation(prep, truth_elements, prior_sigma, scn=None) -> dict:
 
     from xnav.fisher import principal_axes
     from xnav.joint import estimate as est
-    from xnav.orbit.elements import Elements, elements_to_state
+    from xnav.orbit.elements import Elements, element_difference, elements_to_state
 
     if prep.reference is None or not prep.phases:
         raise XnavError("joint_navigation: run the recipe first (prep.run()): it phases the "
@@ -442,7 +442,7 @@ def joint_navigation(prep, truth_elements, prior_sigma, scn=None) -> dict:
             "success": bool(res.success), "status": int(res.status), "message": res.message,
             "nit": int(res.nit), "nfev": int(res.nfev), "propagations": int(prob.nprop),
             "kappa": res.kappa, "estimate": res.x, "sigma": res.sigma,
-            "covariance": res.covariance, "error": res.x - truth_elements,
+            "covariance": res.covariance, "error": element_difference(res.x, truth_elements),
             "state": res.state, "state_error": err_state, "state_covariance": cov,
             "weak_axis": res.weak_axis([direction], [model.name]),
             "chi2_state": chi2_state, "likelihood_ratio": float(lr),

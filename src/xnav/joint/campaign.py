@@ -160,7 +160,7 @@ def fit_and_record(sets, stat, mjdref, te, force, prior_state, c_prior, truth_el
     progress lines (:func:`xnav.joint.fit.joint_fit`)."""
     from xnav.io.atomic import atomic_output
     from xnav.joint import estimate as est
-    from xnav.orbit.elements import state_to_elements
+    from xnav.orbit.elements import element_difference, state_to_elements
 
     prior_el = state_to_elements(prior_state[:3], prior_state[3:]).as_array()
     prior = est.Prior(prior_state, c_prior) if prior is None else prior
@@ -176,7 +176,7 @@ def fit_and_record(sets, stat, mjdref, te, force, prior_state, c_prior, truth_el
     cov = res.state_covariance
     chi2_state = float(err @ np.linalg.solve(cov, err))
     chi2_pos = float(err[:3] @ np.linalg.solve(cov[:3, :3], err[:3]))
-    el_err = res.x[:6] - truth_el.as_array()
+    el_err = element_difference(res.x[:6], truth_el.as_array())
     chi2_el = float(el_err @ np.linalg.solve(res.covariance[:6, :6], el_err))
     # in the orbit frame (the form the fit quotes first: the weak axis is straight there)
     chi2_frame = float("nan")
@@ -233,6 +233,7 @@ def _sepo_one_at_a_time(folder, scn, prior_el, force_model, truth_el, truth_stat
     the paper quotes them) mapped to the state at t0 by the Jacobian."""
     from xnav.orbit.elements import (
         Elements,
+        element_difference,
         elements_to_state,
         jacobian_elements_to_state,
     )
@@ -262,7 +263,7 @@ def _sepo_one_at_a_time(folder, scn, prior_el, force_model, truth_el, truth_stat
         c3 = float(err[:3] @ np.linalg.solve(cov[:3, :3], err[:3]))
     except np.linalg.LinAlgError:
         c6 = c3 = math.inf
-    el_err = x - truth_el.as_array()
+    el_err = element_difference(x, truth_el.as_array())
     return {"success": bool(out.converged), "message": out.message,
             "elements_estimate": x.tolist(), "element_sigma": sig.tolist(),
             "element_error_over_sigma": (el_err / sig).tolist(),

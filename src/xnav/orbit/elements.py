@@ -101,6 +101,15 @@ def check_elements(el: np.ndarray, what: str = "elements") -> None:
                         "outside [0, 180] deg")
 
 
+def element_difference(a, b) -> np.ndarray:
+    """``a - b`` of Keplerian element arrays (..., 6), the angles (i, raan, argp, M) wrapped
+    into [-pi, pi): an estimate at M = 6.10 rad of a truth at M = 0 is 0.18 rad off, not
+    6.10."""
+    d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
+    d[..., 2:] = (d[..., 2:] + np.pi) % (2.0 * np.pi) - np.pi
+    return d
+
+
 def _check_mu(mu: float) -> float:
     mu = float(mu)
     if not (np.isfinite(mu) and mu > 0):

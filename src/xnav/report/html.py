@@ -273,9 +273,9 @@ def axes_of(cov3, error3=None, direction=None) -> list | None:
 
 def _wrap(d):
     """Element differences with the angles wrapped into [-pi, pi)."""
-    d = np.array(d, float)
-    d[2:] = (d[2:] + np.pi) % (2 * np.pi) - np.pi
-    return d
+    from xnav.orbit.elements import element_difference
+
+    return element_difference(d, np.zeros(6))
 
 
 def rtn_basis(state) -> np.ndarray:
