@@ -98,11 +98,11 @@ TWO_PI = 2.0 * math.pi
 # eccentricity harmonics at 2x that frequency and small amplitude.
 OMEGA_SAFETY = 2.0
 MIN_HALF_LENGTH_S = 1e-3
-#: the candidates' per-chunk shift models (a, b, c: 24 bytes a candidate and chunk) are
-#: made and used this many bytes' worth of chunks at a time: a month of POLAR has ~4e6
-#: chunks, and 126 candidates' models at once would be 12 GB
-COEFFICIENT_BLOCK_BYTES = 48 << 20
 MAX_HALF_LENGTH_S = 60.0
+#: the candidates' per-chunk shift models (a, b, c: 24 bytes a candidate and chunk) are
+#: made and used this many bytes' worth of chunks at a time: a POLAR month with drag has
+#: 2.2e6 chunks, and 126 candidates' models at once were 6.8 GB
+COEFFICIENT_BLOCK_BYTES = 48 << 20
 
 
 @dataclass
@@ -917,10 +917,6 @@ class SignificanceEngine:
             part = self._accumulate(a, b, c, j0)
             acc = part if acc is None else acc + part
         return acc
-
-    def evaluate_coefficients(self, a, b, c) -> np.ndarray:
-        """Statistic for each candidate given its per-chunk shift models (all chunks)."""
-        return self._statistic(self._accumulate(a, b, c), a.shape[0])
 
     def histograms(self, trajectories: Sequence[Trajectory]) -> np.ndarray:
         """n-bin profiles (K, n_bins) of the candidates (chi2 engines only)."""
