@@ -815,10 +815,14 @@ class SignificanceEngine:
         k_n = len(trajectories)
         n_rep = len(generators)
         if self.stat.kind != "chi2" or not self.unit:
-            values = self.evaluate(trajectories)
+            # the replicates share this engine's chunks and node tables, so its models
+            # serve them all (made once where they fit in one block)
+            coef = _CoefficientBlocks(self, trajectories)
+            values = self._statistic(self._accumulated(coef), k_n)
             reps = np.empty((n_rep, k_n))
             for r, g in enumerate(generators):
-                reps[r] = self.resampled(g, block).evaluate(trajectories)
+                rep = self.resampled(g, block)
+                reps[r] = rep._statistic(rep._accumulated(coef), k_n)
             return values, reps
         n_bins = int(self.stat.n_bins)
         off = self.off
@@ -908,12 +912,12 @@ class SignificanceEngine:
             return from_hist_or_sums(self.stat, hist=acc)
         return from_hist_or_sums(self.stat, sums=acc, total=np.full(k_n, self.total))
 
-    def _accumulated(self, trajectories: Sequence[Trajectory]):
-        """Histograms or harmonic sums of the candidates, their per-chunk models made a
-        block of chunks at a time (:data:`COEFFICIENT_BLOCK_BYTES`): the same counts as
-        all chunks at once (chi2: integer counts, exact; Fourier: to rounding)."""
+    def _accumulated(self, coef: "_CoefficientBlocks"):
+        """Histograms or harmonic sums of ``coef``'s candidates, their per-chunk models
+        made a block of chunks at a time (:data:`COEFFICIENT_BLOCK_BYTES`): the same counts
+        as all chunks at once (chi2: integer counts, exact; Fourier: to rounding)."""
         acc = None
-        for j0, _, a, b, c in _CoefficientBlocks(self, trajectories).blocks():
+        for j0, _, a, b, c in coef.blocks():
             part = self._accumulate(a, b, c, j0)
             acc = part if acc is None else acc + part
         return acc
@@ -921,17 +925,18 @@ class SignificanceEngine:
     def histograms(self, trajectories: Sequence[Trajectory]) -> np.ndarray:
         """n-bin profiles (K, n_bins) of the candidates (chi2 engines only)."""
         if self.stat.kind == "chi2":
-            return self._accumulated(trajectories)
+            return self._accumulated(_CoefficientBlocks(self, trajectories))
         a, b, c = self.coefficients(trajectories)
         return _chi2_call(self, a, b, c, 32)
 
     def harmonic_sums(self, trajectories: Sequence[Trajectory]) -> np.ndarray:
         """Harmonic sums C_m (K, M) of the candidates (Fourier engines only); with the
         per-chunk coefficients they give analytic derivatives for a joint fit."""
-        return self._accumulated(trajectories)
+        return self._accumulated(_CoefficientBlocks(self, trajectories))
 
     def evaluate(self, trajectories: Sequence[Trajectory]) -> np.ndarray:
-        return self._statistic(self._accumulated(trajectories), len(trajectories))
+        return self._statistic(self._accumulated(_CoefficientBlocks(self, trajectories)),
+                               len(trajectories))
 
     def error_bound(self, trajectories: Sequence[Trajectory], value: float) -> float:
         """The relative-error bound for this batch (derivative bounds from its orbits)."""
@@ -956,10 +961,19 @@ class _CoefficientBlocks:
         self.nchunk = int(engine.t_centre.size)
         self.step = max(1, COEFFICIENT_BLOCK_BYTES // (24 * max(1, len(trajectories))))
         self._cache = None  # the last block made, (c0, c1, at, bt, ct)
+        self._single = None  # the one block, where one holds them all
 
     def blocks(self):
-        """(j0, j1, a, b, c) per block, a, b, c (K, j1 - j0)."""
-        for j0 in range(0, max(self.nchunk, 1), self.step):
+        """(j0, j1, a, b, c) per block, a, b, c (K, j1 - j0). A single block is kept once
+        made, so that walking the blocks again (the bootstrap replicates) does not make
+        the models again; several blocks are made on each walk (that is their point)."""
+        if self.step >= self.nchunk:
+            if self._single is None:
+                self._single = (0, self.nchunk,
+                                *self.engine.coefficients(self.trajectories, 0, self.nchunk))
+            yield self._single
+            return
+        for j0 in range(0, self.nchunk, self.step):
             j1 = min(self.nchunk, j0 + self.step)
             yield (j0, j1, *self.engine.coefficients(self.trajectories, j0, j1))
 
