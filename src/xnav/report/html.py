@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from xnav.errors import XnavError
+from xnav.orbit.elements import element_difference
 
 ELEMENTS = ("a", "e", "i", "raan", "argp", "M")
 #: display unit and factor from SI (the recipe's JSON uses these units already)
@@ -271,13 +272,6 @@ def axes_of(cov3, error3=None, direction=None) -> list | None:
     return out
 
 
-def _wrap(d):
-    """Element differences with the angles wrapped into [-pi, pi)."""
-    from xnav.orbit.elements import element_difference
-
-    return element_difference(d, np.zeros(6))
-
-
 def rtn_basis(state) -> np.ndarray:
     r, v = np.asarray(state[:3], float), np.asarray(state[3:], float)
     R = r / np.linalg.norm(r)
@@ -321,8 +315,8 @@ def summary(rep: Report) -> list[dict]:
             row["vaxes"] = axes_of(s.cov[3:, 3:], None if err is None else err[3:])
             if s.key == "recipe":
                 row["chi2"] = element_chi2(
-                    None if rep.truth_elements is None else _wrap(s.elements - rep.truth_elements),
-                    s.sigma)
+                    None if rep.truth_elements is None
+                    else element_difference(s.elements, rep.truth_elements), s.sigma)
                 row["chi2_how"] = "elements, independent (as quoted)"
             else:
                 row["chi2"] = chi2_of(err, s.cov)
@@ -605,7 +599,7 @@ def _elements_table(rep: Report) -> str:
             if s.key != "prior":
                 row.append(td(None if s.sigma is None else 3 * s.sigma[k] * f, ".4g", f"{s.key}.el3.{n}"))
             if rep.truth_elements is not None and s.elements is not None and s.key != "prior":
-                row.append(td(_wrap(s.elements - rep.truth_elements)[k] * f, ".4g",
+                row.append(td(element_difference(s.elements, rep.truth_elements)[k] * f, ".4g",
                               f"{s.key}.elerr.{n}"))
         if rep.truth_elements is not None:
             row.append(td(rep.truth_elements[k] * f, ".10g"))

@@ -446,9 +446,10 @@ def _accel_full_order(r, gm, radius, K, nmax):
     (``tests/test_gravity.py``), ~15-25 % faster (70x70 with the degree known only at run
     time, as the propagator calls it, through :func:`accel_itrs_prepared`: 7.2-7.8 ->
     6.1-6.5 us a call, one core, ``thread_time``, the same runs; the 5-day propagation's
-    integration 0.81-0.88 -> 0.69-0.76 s). The rows are indexed (``V[j]``) rather than rotated as views: rotated
-    views compiled no faster than the filled-first kernel, nor buffers passed in by the
-    caller (allocated here, where LLVM sees them fresh)."""
+    integration 0.81-0.88 -> 0.69-0.76 s). The rows are indexed (``V[j]``) rather than
+    rotated as views: rotated views compiled no faster than the filled-first kernel, nor
+    did buffers passed in by the caller (they are allocated here, where LLVM sees them
+    fresh)."""
     V = np.empty((3, nmax + 3))
     W = np.empty((3, nmax + 3))
     part = np.empty((nmax + 1, 3))
