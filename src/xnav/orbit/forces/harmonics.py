@@ -43,9 +43,9 @@ factors multiplied into C and S) ``accel_itrs_prepared`` ~8 us and ``accel_itrs_
 per point and Orekit ~55 us per call (through JPype) in the same run. The harmonics are
 filled degree by degree, orders innermost, so that the loops vectorise instead of
 waiting on the latency of the three-term recursion; at full order each row is summed
-as soon as it is made (:func:`_accel_full_order`), ~5.5-6.5 us for the prepared 70x70
-acceleration and ~19 us with the gradient (filled first: ~7.3 and ~23 us, the same run,
-this machine); ``fastmath`` is limited to
+as soon as it is made (:func:`_accel_full_order`): ~5.2-5.5 us a point for the prepared
+70x70 acceleration and ~20 us with the gradient (filled first: ~7 and ~25 us;
+``benchmarks/bench_gravity.py``, docs/benchmarks.md); ``fastmath`` is limited to
 contraction and reassociation (no ``nnan``/``ninf``), which changes results at the
 1e-16 level only.
 """
@@ -443,10 +443,10 @@ def _accel_full_order(r, gm, radius, K, nmax):
     Why: filled first, the 72 x 72 rows of V and W (83 kB) leave the 32 kB L1 cache before
     the sum reads them back; interleaved, each row is read while it is still there. The
     same operations in the same order, so the same result to the last bit or so
-    (``tests/test_gravity.py``), ~15-25 % faster (70x70 with the degree known only at run
-    time, as the propagator calls it, through :func:`accel_itrs_prepared`: 7.2-7.8 ->
-    6.1-6.5 us a call, one core, ``thread_time``, the same runs; the 5-day propagation's
-    integration 0.81-0.88 -> 0.69-0.76 s). The rows are indexed (``V[j]``) rather than
+    (``tests/test_gravity.py``), ~15-25 % faster (70x70, one core,
+    ``benchmarks/bench_gravity.py`` before and after: ``accel_itrs_many`` 6.8-7.2 ->
+    5.2-5.5 us a point; the 5-day propagation's integration 0.81-0.88 -> 0.69-0.76 s,
+    ``benchmarks/bench_startup.py``'s in-process figure). The rows are indexed (``V[j]``) rather than
     rotated as views: rotated views compiled no faster than the filled-first kernel, nor
     did buffers passed in by the caller (they are allocated here, where LLVM sees them
     fresh)."""
