@@ -176,3 +176,31 @@ def test_propagation_batch_key(tmp_path):
         with pytest.raises(XnavError, match=r"t\.toml \[propagation\] batch = .*expected one "
                                             r"of 'exact', 'variational'"):
             config_from_tables({**base, "propagation": {"batch": bad}}, "t.toml")
+
+
+def test_navigation_engine_memory_key(sim, tmp_path):
+    """[navigation] engine_memory_gb is the bytes of photon engines the Gauss-Seidel
+    passes keep between scans: with room for the file's engine it is kept (resident),
+    with less it is rebuilt for each scan; the estimate is the same either way. Bad
+    values are refused naming the file and the key."""
+    import numpy as np
+
+    grid = ("[grid]\na_m = [-200, 200, 80]\ne = [-0.0018, 0.0182, 0.004]\n"
+            "i_deg = [-0.5, 0.5, 0.2]\nraan_deg = [-1, 1, 0.4]\nargp_deg = [-1, 1, 0.4]\n"
+            "M_deg = [-1, 1, 0.4]\n[statistic]\nn_bins = 32\n"
+            "[navigation]\nbootstrap = 2\nmax_iterations = 1\n")
+    prior = {"epoch": '"2017-09-05T07:59:00"', **ELEMENTS}
+    res = {}
+    for gb in (2.0, 1e-4):
+        cfg = load_config(_toml(tmp_path / f"nav_{gb}.toml", _inputs(sim),
+                                grid + f"engine_memory_gb = {gb}\n", prior=prior))
+        assert cfg.engine_memory_gb == gb and cfg.settings()["engine_memory_gb"] == gb
+        res[gb] = prepare(cfg, log=None).run()
+    assert res[2.0].engine_info["LE"]["resident"] is True
+    assert res[1e-4].engine_info["LE"]["resident"] is False
+    np.testing.assert_array_equal(res[2.0].estimate, res[1e-4].estimate)
+    base = {"inputs": {"events": ["x"], "par": "p"}}
+    assert config_from_tables(base, "t.toml").engine_memory_gb == 2.0
+    for bad in (0, -1.0, float("nan"), "lots"):
+        with pytest.raises(XnavError, match=r"t\.toml \[navigation\] engine_memory_gb"):
+            config_from_tables({**base, "navigation": {"engine_memory_gb": bad}}, "t.toml")

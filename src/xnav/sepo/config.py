@@ -53,6 +53,9 @@ Layout (every table but ``[inputs]`` optional; units in the key names)::
     max_iterations = 8
     seed = 1
     tolerance = 1e-6                          # engine vs photon-level, relative
+    engine_memory_gb = 2.0                    # the engines kept between scans (8 bytes
+                                              # a photon); those beyond it are rebuilt
+                                              # for each scan (xnav.sepo.scan.navigate)
 
 Relative paths are taken from the folder of the TOML file.
 
@@ -87,7 +90,7 @@ _TABLES = {
     "propagation": {"step_s", "batch"},
     "grid": {*GRID_KEYS, "e_mode"},
     "statistic": {"kind", "n_bins", "n_harmonics"},
-    "navigation": {"bootstrap", "max_iterations", "seed", "tolerance"},
+    "navigation": {"bootstrap", "max_iterations", "seed", "tolerance", "engine_memory_gb"},
 }
 
 
@@ -108,6 +111,7 @@ class NavigationConfig:
     max_iterations: int = 8
     seed: int = 1
     tolerance: float = 1e-6
+    engine_memory_gb: float = 2.0  # engines kept between scans (xnav.sepo.scan.navigate)
 
     def settings(self) -> dict:
         return {
@@ -118,6 +122,7 @@ class NavigationConfig:
             "grid": self.grid.as_dict(), "statistic": self.statistic.as_dict(),
             "bootstrap": self.bootstrap, "max_iterations": self.max_iterations,
             "seed": self.seed, "tolerance": self.tolerance,
+            "engine_memory_gb": self.engine_memory_gb,
         }
 
 
@@ -297,6 +302,8 @@ def config_from_tables(data: dict, source: str, base: Path = Path(".")) -> Navig
     cfg.max_iterations = _number(nav.get("max_iterations", 8), f"{source} [navigation] max_iterations", int)
     cfg.seed = _number(nav.get("seed", 1), f"{source} [navigation] seed", int)
     cfg.tolerance = _number(nav.get("tolerance", 1e-6), f"{source} [navigation] tolerance")
+    cfg.engine_memory_gb = _number(nav.get("engine_memory_gb", 2.0),
+                                   f"{source} [navigation] engine_memory_gb")
     if cfg.bootstrap < 2:
         raise XnavError(f"{source} [navigation] bootstrap = {cfg.bootstrap}: need >= 2 replicates for an error")
     if cfg.max_iterations < 0:
@@ -308,6 +315,10 @@ def config_from_tables(data: dict, source: str, base: Path = Path(".")) -> Navig
         raise XnavError(f"{source} [navigation] seed = {cfg.seed}: must be >= 0")
     if not cfg.tolerance > 0:
         raise XnavError(f"{source} [navigation] tolerance = {cfg.tolerance}: must be > 0")
+    if not (math.isfinite(cfg.engine_memory_gb) and cfg.engine_memory_gb > 0):
+        raise XnavError(f"{source} [navigation] engine_memory_gb = {cfg.engine_memory_gb}: must "
+                        "be > 0 (GB of photon engines kept in memory between scans, 8 bytes a "
+                        "photon; engines beyond it are rebuilt for each scan)")
     return cfg
 
 

@@ -263,7 +263,8 @@ class Prepared:
             self.reference = self.family(self.prior[None, :])[0]
         return navigate(self.instruments(), self.family, self.prior, self.cfg.grid,
                         bootstrap=self.cfg.bootstrap, max_iterations=self.cfg.max_iterations,
-                        seed=self.cfg.seed, tol=self.cfg.tolerance, progress=progress)
+                        seed=self.cfg.seed, tol=self.cfg.tolerance, progress=progress,
+                        engine_memory=self.cfg.engine_memory_gb * 1e9)
 
 
 def _separation_deg(ra1, dec1, ra2, dec2) -> float:
