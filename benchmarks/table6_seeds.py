@@ -17,9 +17,11 @@ paper's epoch, the scenario's default force model in truth and fit, as section 5
    Gaussian term): the error in a and its quoted sigma;
 
 one JSON per seed in ``OUT/seed_NNNNN.json``; resumable; ``--stop-at HH:MM`` (UTC).
+``--joint-only`` adds step 3 to seeds whose summary has the recipe but not the joint
+estimate (the same simulation seed: the same photons), merged into their summary.
 
     PYTHONPATH=/tmp/t4src/src nice -n 10 python benchmarks/table6_seeds.py --seeds 1-10 \\
-        --out benchmarks/results/table6 --work /tmp/t6work --commit HASH [--joint]
+        --out benchmarks/results/table6 --work /tmp/t6work --commit HASH [--joint | --joint-only]
 """
 
 from __future__ import annotations
@@ -93,8 +95,58 @@ def scan_a(folder, truth: np.ndarray, half_m: float, step_m: float, bootstrap: i
     return errors_from_scan("a", prep.prior[0], dev, values, boot), inst.n_photons
 
 
-def one_seed(seed: int, args, settings: dict, rss: PeakRSS) -> dict:
+def joint_a(folder, scn, truth, truth_el, seed, settings, work) -> dict:
+    """The joint estimate's a error and quoted sigma on one simulated file."""
     from table4_seeds import joint_rows
+
+    j = joint_rows(folder, scn, truth, seed, settings, Path(work),
+                   instruments=("LE",), rows={"LE": ("LE",)})["LE"]
+    return {"success": bool(j["success"]), "error_m": float(j["elements_estimate"][0] - truth_el[0]),
+            "sigma_m": float(np.sqrt(j["element_covariance"][0][0])),
+            "chi2_orbit_frame": j["chi2_orbit_frame"], "chi2_position": j["chi2_position"],
+            "fit_s": j["fit_s"], "message": j["message"]}
+
+
+def add_joint(seed: int, args, settings: dict, rss: PeakRSS) -> None:
+    """``--joint-only``: the joint rows added to a seed's existing recipe summary."""
+    from xnav.io.atomic import atomic_output
+    from xnav.io.jsonable import plain
+    from xnav.orbit.elements import Elements
+    from xnav.simulate.scenario import run_scenario, scenario_from_tables
+
+    out = Path(args.out) / f"seed_{seed:05d}.json"
+    summ = json.loads(out.read_text())
+    t_all = time.perf_counter()
+    rss.reset()
+    for w in WIDEN:
+        row = summ["rows"][f"{w:g}"]
+        if "joint_a" in row:
+            continue
+        scn = scenario_from_tables(tables(seed, w, args.hours), "table6")
+        scn.seed = int(seed)
+        folder = Path(tempfile.mkdtemp(prefix=f"seed_{seed:05d}.w{w:g}.", dir=args.work))
+        try:
+            t = time.perf_counter()
+            truth = run_scenario(scn, folder, progress=False)
+            sim_s = time.perf_counter() - t
+            truth_el = Elements.from_km_deg(*scn.elements_km_deg).as_array()
+            row["joint_a"] = joint_a(folder, scn, truth, truth_el, seed, settings, args.work)
+            row["joint_simulate_s"] = sim_s
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+        j = row["joint_a"]
+        print(f"seed {seed} widen {w:g} %: joint a err {j['error_m']:.2f} m, sigma "
+              f"{j['sigma_m']:.2f} m ({j['message']}); sim {sim_s:.0f} s, fit {j['fit_s']:.0f} s",
+              flush=True)
+    summ["settings"] = settings
+    summ["joint_commit"] = args.commit
+    summ["joint_wall_s"] = time.perf_counter() - t_all
+    summ["peak_rss_gb"] = max(summ.get("peak_rss_gb") or 0.0, rss.peak / 1e9)
+    with atomic_output(out) as tmp:
+        Path(tmp).write_text(json.dumps(plain(summ), indent=1))
+
+
+def one_seed(seed: int, args, settings: dict, rss: PeakRSS) -> dict:
 
     from xnav.io.atomic import atomic_output
     from xnav.io.jsonable import plain
@@ -126,14 +178,7 @@ def one_seed(seed: int, args, settings: dict, rss: PeakRSS) -> dict:
                                 "grid_edge": res.grid_edge,
                                 "chi2_max": float(np.max(res.values))}}
             if args.joint:
-                j = joint_rows(folder, scn, truth, seed, settings, Path(args.work),
-                               instruments=("LE",), rows={"LE": ("LE",)})["LE"]
-                a_err = float(j["elements_estimate"][0] - truth_el[0])
-                row["joint_a"] = {"success": bool(j["success"]), "error_m": a_err,
-                                  "sigma_m": float(np.sqrt(j["element_covariance"][0][0])),
-                                  "chi2_orbit_frame": j["chi2_orbit_frame"],
-                                  "chi2_position": j["chi2_position"], "fit_s": j["fit_s"],
-                                  "message": j["message"]}
+                row["joint_a"] = joint_a(folder, scn, truth, truth_el, seed, settings, args.work)
         finally:
             shutil.rmtree(folder, ignore_errors=True)
         rows[f"{w:g}"] = row
@@ -162,6 +207,8 @@ def main(argv=None) -> int:
     ap.add_argument("--hours", type=float, default=118.0,
                     help="span ending at the paper's epoch (118: the paper's 5 days)")
     ap.add_argument("--joint", action="store_true", help="also the joint estimate per widening")
+    ap.add_argument("--joint-only", action="store_true",
+                    help="add the joint estimate to seeds that have the recipe's summary")
     ap.add_argument("--prior-position-m", type=float, default=10000.0)
     ap.add_argument("--prior-velocity-m-s", type=float, default=10.0)
     ap.add_argument("--out", required=True)
@@ -184,13 +231,21 @@ def main(argv=None) -> int:
         stop = _dt.datetime.now(_dt.timezone.utc).replace(hour=h, minute=m, second=0,
                                                           microsecond=0)
     for seed in parse_seeds(args.seeds):
-        if (Path(args.out) / f"seed_{seed:05d}.json").exists():
+        path = Path(args.out) / f"seed_{seed:05d}.json"
+        if args.joint_only:
+            if not path.exists() or all("joint_a" in r for r in
+                                        json.loads(path.read_text())["rows"].values()):
+                continue
+        elif path.exists():
             continue
         if stop is not None and _dt.datetime.now(_dt.timezone.utc) >= stop:
             print(f"--stop-at {args.stop_at} reached: seed {seed} and later not started",
                   flush=True)
             break
-        one_seed(seed, args, settings, rss)
+        if args.joint_only:
+            add_joint(seed, args, settings, rss)
+        else:
+            one_seed(seed, args, settings, rss)
     return 0
 
 
