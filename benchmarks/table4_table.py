@@ -20,6 +20,12 @@ quotes first, and position 3-d), with the binomial 1-sigma of a coverage at the 
 level over N seeds.
 
     python benchmarks/table4_table.py benchmarks/results/table4 [-o table.md]
+        [--gauss-seidel benchmarks/results/table4_gs]
+
+With ``--gauss-seidel DIR`` it adds the recipe from an offset prior with its Gauss-Seidel
+passes (``benchmarks/table4_gauss_seidel.py``): per row the runs, how many converged, the
+passes, the position error at t0 against the quoted 3 sigma and against the same seed's
+recipe at the truth, and the per-element statistics.
 """
 
 from __future__ import annotations
@@ -312,7 +318,117 @@ def summary_lines(summaries: list[dict], folder) -> list[str]:
     return lines
 
 
-def build(folder) -> str:
+def gauss_seidel_stats(gs: list[dict], row: str, truth_recipe: dict | None = None) -> dict:
+    """The recipe from an offset prior (``benchmarks/table4_gauss_seidel.py``), per row:
+    runs, converged runs, passes, per-element deviation statistics over the runs that
+    gave six finite sigmas, the position/velocity error at t0 and the quoted 3 sigma
+    (largest axis, the six sigmas independent), the prior's position offset at t0, and,
+    with ``truth_recipe`` (seed -> the same seed's recipe-at-truth position error, m), the
+    paired change of the position error."""
+    from xnav.orbit.elements import Elements, elements_to_state
+
+    dev, sig, perr, verr, pos3, vel3, prior_off, passes, paired = ([] for _ in range(9))
+    n_run = n_conv = n_failed = 0
+    edges = {el: 0 for el in ELEMENTS}
+    for s in gs:
+        rec = (s.get("rows") or {}).get(row)
+        if not rec:
+            continue
+        n_run += 1
+        if "failed" in rec:
+            n_failed += 1
+            continue
+        n_conv += bool(rec["converged"])
+        passes.append(int(rec["n_passes"]))
+        t = np.asarray(s["elements_truth"], float)
+        rt, vt = elements_to_state(Elements.from_array(t))
+        rp, _ = elements_to_state(Elements.from_array(np.asarray(rec["prior"], float)))
+        prior_off.append(float(np.linalg.norm(rp - rt)))
+        for el in rec.get("grid_edges") or {}:
+            edges[el] += 1
+        d, sg = np.asarray(rec["deviation"], float), np.asarray(rec["sigma"], float)
+        if not (np.all(np.isfinite(d)) and np.all(np.isfinite(sg))):
+            continue
+        dev.append(d)
+        sig.append(sg)
+        err = np.asarray(rec["state_error"], float)
+        perr.append(float(np.linalg.norm(err[:3])))
+        verr.append(float(np.linalg.norm(err[3:])))
+        cov = np.asarray(rec["state_covariance"], float)
+        pos3.append(3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]))))
+        vel3.append(3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[3:, 3:]))))
+        if truth_recipe and int(s["seed"]) in truth_recipe:
+            paired.append(perr[-1] - truth_recipe[int(s["seed"])])
+    dev, sig = np.array(dev, float).reshape(-1, 6), np.array(sig, float).reshape(-1, 6)
+    out = {"n_run": n_run, "n_converged": n_conv, "n_failed": n_failed, "n": int(dev.shape[0]),
+           "passes": passes, "elements": {}, "position_error_m": perr,
+           "velocity_error_m_s": verr, "prior_offset_m": prior_off, "paired_change_m": paired,
+           "position3_m": float(np.mean(pos3)) if pos3 else math.nan,
+           "velocity3_m_s": float(np.mean(vel3)) if vel3 else math.nan}
+    for k, el in enumerate(ELEMENTS):
+        m, sd, se = _mean_sd(dev[:, k])
+        out["elements"][el] = {
+            "mean": m, "se": se, "scatter": sd,
+            "quoted3": float(np.mean(3.0 * sig[:, k])) if dev.size else math.nan,
+            "inside3": int(np.sum(np.abs(dev[:, k]) <= 3.0 * sig[:, k])), "grid_edge": edges[el]}
+    return out
+
+
+def gauss_seidel_lines(gs: list[dict], summaries: list[dict]) -> list[str]:
+    """Markdown: one summary line per row, then per row its element statistics."""
+    lines = ["| row | runs | converged (8 passes) | passes, median (range) | prior offset at t0, "
+             "median (km) | position error at t0, median (range) (km) | quoted position / "
+             "velocity 3 sigma, largest axis (km, m/s) | error beyond the quoted 3 sigma "
+             "(largest axis) | change of the error from the recipe at the truth, same seed, "
+             "median (km) | paper |", "|---" * 10 + "|"]
+    blocks = []
+    for row in ROW_ORDER:
+        at_truth = {}
+        for s in summaries:
+            rec = (s.get("recipe") or {}).get(row)
+            if rec and "state_error" in rec:
+                at_truth[int(s["seed"])] = float(np.linalg.norm(np.asarray(rec["state_error"])[:3]))
+        g = gauss_seidel_stats(gs, row, at_truth)
+        if g["n_run"] == 0:
+            continue
+        pe = np.asarray(g["position_error_m"]) / 1e3
+        beyond = sum(e > g["position3_m"] / 1e3 for e in pe) if pe.size else 0
+        rng = f"{np.median(pe):.2f} ({pe.min():.2f}-{pe.max():.2f})" if pe.size else "-"
+        ps = g["passes"]
+        lines.append(
+            f"| {ROW_LABEL[row]} | {g['n_run']}" + (f" ({g['n_failed']} failed)" if g["n_failed"] else "")
+            + f" | {g['n_converged']} of {g['n_run'] - g['n_failed']} | "
+            + (f"{np.median(ps):.0f} ({min(ps)}-{max(ps)})" if ps else "-") + " | "
+            + (f"{np.median(g['prior_offset_m']) / 1e3:.1f}" if g["prior_offset_m"] else "-")
+            + f" | {rng} | "
+            + ("-" if not np.isfinite(g["position3_m"]) else
+               f"{g['position3_m'] / 1e3:.2f} / {g['velocity3_m_s']:.2f}")
+            + f" | {beyond} of {pe.size} | "
+            + (f"{np.median(g['paired_change_m']) / 1e3:+.2f}" if g["paired_change_m"] else "-")
+            + " | " + ("10 km / 10 m/s (3 sigma)" if row == "all" else "-") + " |")
+        pdev, p3 = PAPER[row]
+        b = ["", "| " + ROW_LABEL[row] + ", from an offset prior | " + " | ".join(
+            f"{el} ({DISPLAY[el][0]})" for el in ELEMENTS) + " |", "|---" * 7 + "|"]
+
+        def line(label, vals):
+            b.append(f"| {label} | " + " | ".join(vals) + " |")
+
+        line("paper: deviation", [f"{v:g}" for v in pdev])
+        line("paper: error (3 sigma)", [f"{v:g}" for v in p3])
+        n = g["n"]
+        line(f"recipe, Gauss-Seidel (N = {n}): mean deviation +- s.e.",
+             [f"{_f(g['elements'][el]['mean'], el)} +- {_f(g['elements'][el]['se'], el, 2)}"
+              for el in ELEMENTS])
+        line("scatter (1 sigma)", [_f(g["elements"][el]["scatter"], el) for el in ELEMENTS])
+        line("mean quoted error (3 sigma)", [_f(g["elements"][el]["quoted3"], el) for el in ELEMENTS])
+        line("inside its quoted 3 sigma", [f"{g['elements'][el]['inside3']}/{n}" for el in ELEMENTS])
+        line("optimum on a grid edge or at e = 0",
+             [f"{g['elements'][el]['grid_edge']}/{g['n_run']}" for el in ELEMENTS])
+        blocks += b
+    return lines + blocks
+
+
+def build(folder, gauss_seidel=None) -> str:
     summaries = load(folder)
     commits = sorted({str(s.get("commit")) for s in summaries})
     out = [f"Seeds: {len(summaries)} summaries in `{folder}` (code snapshot "
@@ -323,6 +439,12 @@ def build(folder) -> str:
                    for s in summaries):
             continue
         out += [""] + row_block(summaries, row, folder)
+    if gauss_seidel:
+        gs = [json.loads(p.read_text()) for p in sorted(Path(gauss_seidel).glob("seed_*.json"))]
+        commits = sorted({str(s.get("commit")) for s in gs})
+        out += ["", f"The recipe from an offset prior: {len(gs)} summaries in `{gauss_seidel}` "
+                f"(code snapshot {', '.join(c[:10] for c in commits)}).", ""]
+        out += gauss_seidel_lines(gs, summaries)
     return "\n".join(out) + "\n"
 
 
@@ -330,8 +452,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder")
     ap.add_argument("-o", "--output")
+    ap.add_argument("--gauss-seidel", metavar="DIR",
+                    help="also the recipe from an offset prior (table4_gauss_seidel.py's summaries)")
     args = ap.parse_args(argv)
-    text = build(args.folder)
+    text = build(args.folder, args.gauss_seidel)
     if args.output:
         Path(args.output).write_text(text)
     else:

@@ -163,3 +163,40 @@ def test_weak_axis_errors_are_signed_projections():
     assert est == [4000.0, 4000.0] and pri == [2000.0, 2000.0]
     est, _ = T.weak_axis_errors(s, "all", [-1.0, 0.0, 0.0])
     assert est == [-3000.0, -3000.0]
+
+
+def _gs_seed(k, dev, converged=True, edges=None, failed=False):
+    from xnav.orbit.elements import Elements, element_difference, elements_to_state
+
+    truth = np.array(TRUTH)
+    sig = np.array([10.0, 1e-4, 1e-4, 1e-3, 1e-3, 1e-3])
+    est = truth + np.array(dev)
+    r, v = elements_to_state(Elements.from_array(est))
+    rt, vt = elements_to_state(Elements.from_array(truth))
+    prior = truth + np.array([50.0, 0, 0, 0, 0, 0])
+    rec = {"converged": converged, "n_passes": 3, "prior": prior.tolist(),
+           "deviation": element_difference(est, truth).tolist(), "sigma": sig.tolist(),
+           "grid_edges": edges or {}, "state_error": np.concatenate([r - rt, v - vt]).tolist(),
+           "state_covariance": np.diag([1e6, 4e6, 1e6, 1.0, 1.0, 1.0]).tolist()}
+    return {"seed": k, "commit": "abc", "elements_truth": TRUTH,
+            "rows": {"all": {"failed": "XnavError: x"} if failed else rec}}
+
+
+def test_gauss_seidel_statistics_from_known_runs():
+    gs = [_gs_seed(1, [10.0, 0, 0, 0, 0, 0]), _gs_seed(2, [-20.0, 0, 0, 0, 0, 0], False),
+          _gs_seed(3, [40.0, 0, 0, 0, 0, 0], edges={"e": "e = 0"}), _gs_seed(4, [0] * 6, failed=True)]
+    # the same seeds' recipe at the truth 1 km off (seed 1 only)
+    g = T.gauss_seidel_stats(gs, "all", {1: 1000.0})
+    assert g["n_run"] == 4 and g["n_failed"] == 1 and g["n_converged"] == 2 and g["n"] == 3
+    a = g["elements"]["a"]
+    assert a["mean"] == pytest.approx(10.0) and a["scatter"] == pytest.approx(30.0)
+    assert a["quoted3"] == pytest.approx(30.0) and a["inside3"] == 2
+    assert g["elements"]["e"]["grid_edge"] == 1
+    assert g["position3_m"] == pytest.approx(6000.0)  # 3 x the largest axis, 2 km
+    # a 10 m change of a at t0 moves the position by about 10 m (radially, near-circular)
+    assert g["position_error_m"][0] == pytest.approx(10.0, rel=0.1)
+    assert g["prior_offset_m"][0] == pytest.approx(50.0, rel=0.1)
+    assert g["paired_change_m"] == [pytest.approx(g["position_error_m"][0] - 1000.0)]
+    text = "\n".join(T.gauss_seidel_lines(gs, []))
+    assert "| all detectors | 4 (1 failed) | 2 of 3 |" in text
+    assert "recipe, Gauss-Seidel (N = 3)" in text
