@@ -195,10 +195,19 @@ def test_split_compression_is_the_same_on_one_and_two_workers(small_obs):
     for b in bounds[1:-1]:       # each cut in a gap of the good time, no GTI cut
         assert not np.any((obs.gti["POLAR"][:, 0] < b) & (obs.gti["POLAR"][:, 1] > b))
     one = D.compress_observation(obs, 4, ref, s, n_parts=1)
+    said = []
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster, Client(cluster) as client:
-        two = D.compress_observation(obs, 4, ref, s, n_parts=3, client=client)
+        two = D.compress_observation(obs, 4, ref, s, n_parts=3, client=client, log=said.append)
     assert two["parts"] == 3 and one["n_events"] == two["n_events"]
+    # progress: one line as each part finishes, the last one saying all three are done
+    assert len(said) == 3 and all(m.startswith("seed 4: part ") for m in said)
+    assert "3 of 3 done" in said[-1] and "to go" in said[0]
+    # more parts than the good time has gaps to cut at: fewer parts, and it says so
+    said = []
+    many = D.compress_observation(obs, 4, ref, s, n_parts=500, log=said.append)
+    assert many["parts"] < 500 and f"{many['parts']} part(s), not the 500 asked for" in said[0]
+    assert many["n_events"] == one["n_events"]
     a, b = one["sets"][0], two["sets"][0]
     assert a.t_centre.size == b.t_centre.size > 100
     for k in ("t_centre", "h", "counts", "tau_ref", "fu"):
@@ -247,3 +256,34 @@ def test_element_prior_and_bad_response_tables(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "foo" in err[0] and "[response]" in err[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_campaign_split_parts_runs_a_seed_and_reports_progress(tmp_path):
+    """`xnav campaign SCENARIO --split-parts 2` (the streamed mode a month needs), on 3.2 h
+    of POLAR at its full 4000 counts/s: the seed's result and summary are written, and
+    stderr says as each part is compressed and when the fit starts."""
+    import json
+    import subprocess
+    import sys
+
+    text = SCENARIO.read_text()
+    for key, value in (("start", "2016-11-16T10:24:00"), ("end", "2016-11-16T13:36:00"),
+                       ("epoch", "2016-11-16T12:00:00")):
+        text = "\n".join(f'{key} = "{value}"' if line.startswith(f"{key} = ") else line
+                         for line in text.splitlines())
+    text = text.replace("gravity_degree = 20", "gravity_degree = 8")
+    scn = tmp_path / "polar_short.toml"
+    scn.write_text(text + "\n")
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "xnav", "campaign", str(scn), "--seeds", "1",
+                           "--split-parts", "2", "--workers", "1", "-o", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    parts = [m for m in proc.stderr.splitlines() if m.startswith("seed 1: part ")]
+    assert len(parts) == 2 and "2 of 2 done" in parts[-1], proc.stderr[-2000:]
+    assert "photons compressed in" in proc.stderr and "the joint fit on all of them" in proc.stderr
+    res = json.loads((out / "seed_00001.json").read_text())
+    assert res["streamed"]["parts"] == 2
+    assert sum(res["n_events"].values()) > 2.0e7  # 4000 counts/s over the good time of 3.2 h
+    assert (out / "summary.json").exists()
+

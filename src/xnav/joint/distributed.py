@@ -610,18 +610,43 @@ def _client(scheduler, workers):
 
 
 def compress_observation(obs: Observation, seed: int, ref_traj, settings: dict, *,
-                         n_parts: int = 2, client=None) -> dict:
+                         n_parts: int = 2, client=None, log=None) -> dict:
     """Every part of the observation compressed (on ``client``'s workers, or here when
-    None) and merged: ``{"sets": [...], "n_events", "n_pulsed", "parts", "part_wall_s"}``."""
+    None) and merged: ``{"sets": [...], "n_events", "n_pulsed", "parts", "part_wall_s"}``.
+    ``log(message)``: told as each part finishes (photons, wall time, the time left at the
+    rate so far), so that a month's seed is not silent for a quarter of an hour."""
     bounds = obs.part_bounds(n_parts, float(settings["chunk_s"]))
     spans = list(itertools.pairwise(bounds))
+    clock = _time.perf_counter()
+    results: list = [None] * len(spans)
+    if log is not None and len(spans) < int(n_parts):
+        log(f"seed {seed}: {len(spans)} part(s), not the {int(n_parts)} asked for: the good "
+            f"time has {len(spans) - 1} gap(s) longer than a {float(settings['chunk_s']):g} s "
+            "chunk to cut at")
+
+    def done(k, res):
+        results[k] = res
+        if log is None:
+            return
+        n = sum(r is not None for r in results)
+        el = _time.perf_counter() - clock
+        ph = sum(res["n_events"].values())
+        log(f"seed {seed}: part {k + 1} of {len(spans)} compressed ({ph:.4g} photons, "
+            f"{res['wall_s']:.0f} s); {n} of {len(spans)} done in {el:.0f} s"
+            + (f", ~{el * (len(spans) - n) / n:.0f} s to go" if n < len(spans) else ""))
+
     if client is None:
-        results = [compress_part(obs, seed, lo, hi, ref_traj, settings) for lo, hi in spans]
+        for k, (lo, hi) in enumerate(spans):
+            done(k, compress_part(obs, seed, lo, hi, ref_traj, settings))
     else:
+        from dask.distributed import as_completed
+
         o, r = client.scatter([obs, ref_traj], broadcast=True)
         futs = [client.submit(compress_part, o, seed, float(lo), float(hi), r, settings,
                               pure=False) for lo, hi in spans]
-        results = client.gather(futs)
+        index = {f.key: k for k, f in enumerate(futs)}
+        for fut in as_completed(futs):
+            done(index[fut.key], fut.result())
     sets, n_ev, n_pu = merge_parts(obs, results)
     return {"sets": sets, "n_events": n_ev, "n_pulsed": n_pu, "parts": len(spans),
             "part_wall_s": [float(r["wall_s"]) for r in results],
@@ -629,7 +654,7 @@ def compress_observation(obs: Observation, seed: int, ref_traj, settings: dict, 
 
 
 def navigate_observation(obs: Observation, seed: int, outdir, settings: dict, *,
-                         n_parts: int = 2, client=None) -> dict:
+                         n_parts: int = 2, client=None, log=None) -> dict:
     """One seed of a streamed observation: prior, reference orbit, the split compression,
     the joint fit; writes ``seed_NNNNN.json`` (:func:`xnav.joint.campaign.fit_and_record`)."""
     from xnav.joint import estimate as est
@@ -641,8 +666,12 @@ def navigate_observation(obs: Observation, seed: int, outdir, settings: dict, *,
                                                                     with_prior=True)
     ref = reference_orbit(obs, prior_state, settings)
     tic = _time.perf_counter()
-    comp = compress_observation(obs, seed, ref, settings, n_parts=n_parts, client=client)
+    comp = compress_observation(obs, seed, ref, settings, n_parts=n_parts, client=client,
+                                log=log)
     compress_s = _time.perf_counter() - tic
+    if log is not None:
+        log(f"seed {seed}: {sum(comp['n_events'].values()):.4g} photons compressed in "
+            f"{compress_s:.0f} s; the joint fit on all of them")
     if not comp["sets"]:
         raise XnavError(f"{obs.source}: seed {seed}: no events in any instrument")
     stat = est.JointStatistic(settings["statistic"], int(settings["n_harmonics"]),
@@ -685,7 +714,8 @@ def run_streamed_campaign(tables: dict, source: str, seeds, outdir, settings: di
     try:
         for s in todo:
             try:
-                r = navigate_observation(obs, s, outdir, settings, n_parts=n_parts, client=client)
+                r = navigate_observation(obs, s, outdir, settings, n_parts=n_parts, client=client,
+                                         log=log)
             except Exception as exc:  # noqa: BLE001 -- recorded, as campaigns do
                 r = {"seed": s, "scenario": source, "settings": settings, "success": False,
                      "status": -1, "message": f"failed: {type(exc).__name__}: {exc}"}
