@@ -8,7 +8,9 @@ its own file) :mod:`xnav.sepo` as a user runs it: the prior below, the paper's T
 grid (e laid out with the default ``clip``), binned chi-square (50 bins), at most
 ``--passes`` Gauss-Seidel passes (each element moved to its optimum as soon as it is found),
 ``--bootstrap`` Poisson replicates in the bootstrap passes, the paper's full force model
-in every candidate.
+in every candidate (``--batch interpolated``, the default here: each scan's candidates from
+7 exact propagations at its Chebyshev nodes and one checked, :mod:`xnav.sepo.candidates`;
+``--batch exact`` propagates all 21).
 
 **The prior.** Each element is offset from the truth by a draw from N(0, (h/4)^2), h the
 half-width of the paper's grid for that element (a 200 m, e 0.01, i 0.5 deg, RAAN, argp
@@ -27,7 +29,7 @@ run again); ``--stop-at HH:MM`` (UTC) starts no new row after that time.
 
     PYTHONPATH=/tmp/t4gs/src nice -n 10 python benchmarks/table4_gauss_seidel.py --seeds 1-10 \\
         --out benchmarks/results/table4_gs --work /tmp/t4gswork --commit HASH \\
-        [--rows all,LE,HE,ME] [--engine-memory-gb 4] [--stop-at 17:50]
+        [--rows all,LE,HE,ME] [--batch interpolated] [--engine-memory-gb 4] [--stop-at 17:50]
 
 Tables: ``python benchmarks/table4_table.py benchmarks/results/table4 --gauss-seidel
 benchmarks/results/table4_gs``.
@@ -84,6 +86,7 @@ def gauss_seidel_row(folder: Path, names, truth: np.ndarray, prior: np.ndarray, 
         "prior": {"epoch": EPOCH, **_km_deg(prior)},
         "force_model": dict(FORCE),
         "statistic": {"kind": "chi2", "n_bins": 50},
+        "propagation": {"batch": args.batch},
         "navigation": {"bootstrap": int(args.bootstrap), "max_iterations": int(args.passes),
                        "seed": int(seed), "engine_memory_gb": float(args.engine_memory_gb)}},
         "table4_gauss_seidel")
@@ -104,7 +107,8 @@ def gauss_seidel_row(folder: Path, names, truth: np.ndarray, prior: np.ndarray, 
                        "bootstrap": len(p.scans) > 1}  # a bootstrap pass: per instrument too
                       for p in res.passes],
            "engine": {k: {kk: v for kk, v in d.items() if not kk.startswith("_")}
-                      for k, d in res.engine_info.items()}}
+                      for k, d in res.engine_info.items()},
+           "batch": args.batch, "candidates_batch": prep.batch_stats.as_dict()}
     if np.all(np.isfinite(res.estimate)):
         e = Elements.from_array(np.asarray(res.estimate, float))
         r, v = elements_to_state(e)
@@ -174,6 +178,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rows", default="all,LE,HE,ME", help="of " + ", ".join(ROWS))
     ap.add_argument("--bootstrap", type=int, default=10)
     ap.add_argument("--passes", type=int, default=8, help="the recipe's max_iterations")
+    ap.add_argument("--batch", default="interpolated", choices=("exact", "interpolated"),
+                    help="[propagation] batch: how each scan's candidates are propagated")
     ap.add_argument("--engine-memory-gb", type=float, default=4.0,
                     help="[navigation] engine_memory_gb (the three files' engines: 3.4 GB)")
     ap.add_argument("--out", required=True)

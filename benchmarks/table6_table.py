@@ -96,8 +96,9 @@ def build(folder) -> str:
                  "mean quoted 3 sigma (m) | recipe: 3 x scatter of the deviations (m) | recipe: "
                  "per-seed change of the quoted sigma (mean +- s.e.) | seeds to resolve the "
                  f"bound's change at 2 sigma | joint (N = {nj}): mean quoted 3 sigma (m) | "
-                 "joint: per-seed change (mean +- s.e.) | joint: 3 x scatter of the errors (m) |")
-    lines.append("|---" * 11 + "|")
+                 "joint: per-seed change (mean +- s.e.) | joint: 3 x scatter of the errors (m) | "
+                 "joint: |a error| within 1 / 2 / 3 quoted sigma (%) |")
+    lines.append("|---" * 12 + "|")
     p0 = PAPER_3SIGMA_M["0"]
     for w in WIDEN:
         def q3(ser):
@@ -107,6 +108,12 @@ def build(folder) -> str:
         def sc3(ser):
             sd = _ms(ser[w]["dev"])[1]
             return "-" if not np.isfinite(sd) else f"{3 * sd:.1f}"
+
+        def cover(ser):
+            sg, d = np.asarray(ser[w]["sigma"], float), np.asarray(ser[w]["dev"], float)
+            if sg.size == 0:
+                return "-"
+            return " / ".join(f"{100 * np.mean(np.abs(d) <= k * sg):.0f}" for k in (1, 2, 3))
 
         def ch(t):
             if w == "0" or not np.isfinite(t[w]["mean"]):
@@ -118,7 +125,7 @@ def build(folder) -> str:
         pc = "-" if w == "0" else f"{100 * (PAPER_3SIGMA_M[w] / p0 - 1):+.1f} %"
         bc = "-" if w == "0" else f"{100 * BOUND_CHANGE[w]:+.2f} %"
         lines.append(f"| {w} % | {PAPER_3SIGMA_M[w]} m | {pc} | {bc} | {q3(rec)} | {sc3(rec)} | "
-                     f"{ch(tr)} | {need} | {q3(joint)} | {ch(tj)} | {sc3(joint)} |")
+                     f"{ch(tr)} | {need} | {q3(joint)} | {ch(tj)} | {sc3(joint)} | {cover(joint)} |")
     return "\n".join(lines) + "\n"
 
 

@@ -170,11 +170,12 @@ def test_propagation_batch_key(tmp_path):
     base = {"inputs": {"events": ["x"], "par": "p"}}
     cfg = config_from_tables(base, "t.toml")
     assert cfg.batch == "exact" and cfg.settings()["batch"] == "exact"
-    cfg = config_from_tables({**base, "propagation": {"batch": "variational"}}, "t.toml")
-    assert cfg.batch == "variational" and cfg.settings()["batch"] == "variational"
+    for method in ("variational", "interpolated"):
+        cfg = config_from_tables({**base, "propagation": {"batch": method}}, "t.toml")
+        assert cfg.batch == method and cfg.settings()["batch"] == method
     for bad in ("Exact", "encke", 1, True):
         with pytest.raises(XnavError, match=r"t\.toml \[propagation\] batch = .*expected one "
-                                            r"of 'exact', 'variational'"):
+                                            r"of 'exact', 'variational', 'interpolated'"):
             config_from_tables({**base, "propagation": {"batch": bad}}, "t.toml")
 
 
@@ -204,3 +205,31 @@ def test_navigation_engine_memory_key(sim, tmp_path):
     for bad in (0, -1.0, float("nan"), "lots"):
         with pytest.raises(XnavError, match=r"t\.toml \[navigation\] engine_memory_gb"):
             config_from_tables({**base, "navigation": {"engine_memory_gb": bad}}, "t.toml")
+
+
+def test_interpolated_batch_gives_the_exact_batch_answer(sim, tmp_path):
+    """[propagation] batch = "interpolated" on the 44-minute simulation with the paper's
+    grid (21 candidates a scan): 8 propagations a scan instead of 21, every check passed,
+    and the recipe's scans, estimate and errors those of the exact batch."""
+    import numpy as np
+
+    extra = "[navigation]\nbootstrap = 2\nmax_iterations = 0\n[statistic]\nn_bins = 32\n"
+    prior = {"epoch": '"2017-09-05T07:59:00"', **ELEMENTS}
+    out = {}
+    for method in ("exact", "interpolated"):
+        cfg = load_config(_toml(tmp_path / f"{method}.toml", _inputs(sim),
+                                extra + f'[propagation]\nbatch = "{method}"\n', prior=prior))
+        prep = prepare(cfg, log=None)
+        out[method] = (prep.run(), prep.batch_stats)
+    (ex, _), (it, st) = out["exact"], out["interpolated"]
+    assert st.interpolated == 6 and st.exact_fallback == 0 and st.not_a_line == 0
+    assert st.propagations == 6 * 8 and st.candidates == 6 * 21
+    assert st.max_check_error_m < 1e-3
+    # every candidate's folded significance, and so every scan, fit and bootstrap replicate
+    for re_, ri in zip(ex.final.scans["combined"], it.final.scans["combined"]):
+        np.testing.assert_allclose(ri.values, re_.values, rtol=1e-9, err_msg=re_.element)
+        np.testing.assert_allclose(ri.boot_values, re_.boot_values, rtol=1e-9)
+    ok = np.isfinite(ex.sigma)  # 44 minutes: some elements' Gaussian fits fail alike
+    np.testing.assert_array_equal(np.isfinite(it.sigma), ok)
+    np.testing.assert_allclose(it.estimate[ok], ex.estimate[ok], rtol=1e-12)
+    np.testing.assert_allclose(it.sigma[ok], ex.sigma[ok], rtol=1e-6)

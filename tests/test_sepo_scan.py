@@ -313,3 +313,31 @@ def test_optimum_on_a_grid_edge_is_reported():
     res = build_result(out, settings={}, hashes={}, mjdref=58000, t0=0.0)
     assert res["grid_edges"] == {"raan": "lower"}
     assert res["passes"][0]["scans"]["combined"][3]["grid_edge"] == "lower"
+
+
+def test_not_converged_answer_is_from_the_last_centre(toy):
+    """When the Gauss-Seidel passes stop without converging, the estimate and its errors
+    come from a bootstrap pass at the centre where the last pass ended, not from an earlier
+    bootstrap pass the later passes have moved away from (which is what the recipe
+    reported before: on a 5-day seed it put the answer 53 km off while the centre had
+    walked on)."""
+    sc, g = toy
+    prior = sc.truth.copy()
+    prior[5] += math.radians(0.4)
+    prior[3] -= math.radians(0.3)
+    prior[0] += 60.0
+    out = _navigate(sc, g, prior, bootstrap=2, max_iterations=2, seed=5)
+    walking = [p for p in out.passes if len(p.scans) == 1]
+    assert len(walking) == 2
+    last = walking[-1]
+    end = last.centre.copy()
+    for k, r in enumerate(last.scans["combined"]):  # the steps the last pass took, in turn
+        assert r.fit.ok, r.element
+        end[k] += r.optimum
+        end[1] = max(end[1], 0.0)
+    assert out.passes[-1] is out.final and len(out.final.scans) > 1  # a bootstrap pass
+    np.testing.assert_allclose(out.final.centre, end, rtol=0, atol=1e-12)
+    comb = out.final.scans["combined"]
+    np.testing.assert_allclose(out.estimate, end + np.array([r.optimum for r in comb]),
+                               rtol=0, atol=1e-12)
+    assert not out.converged and "the bootstrap pass at the last centre" in out.message

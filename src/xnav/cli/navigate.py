@@ -176,6 +176,8 @@ def main(argv=None):
                           mjdref=prep.mjdref, t0=prep.t0,
                           extra=report_keys(prep, {"prior orbit": outcome.prior,
                                                    "solution": outcome.estimate}))
+    if cfg.batch == "interpolated":  # how the interpolated candidates' checks went
+        result["candidates_batch"] = prep.batch_stats.as_dict()
     if args.output:
         with atomic_output(args.output) as tmp:
             Path(tmp).write_text(dumps(result))

@@ -25,8 +25,11 @@ Layout (every table but ``[inputs]`` optional; units in the key names)::
                                               # exact (default): each with the full force
                                               # model; variational: xnav.orbit.batch, the
                                               # field beyond J2 and the Sun and Moon
-                                              # linearised about the batch's mean state
-                                              # (see "batch" below for the measurement)
+                                              # linearised about the batch's mean state;
+                                              # interpolated: xnav.sepo.candidates, 7
+                                              # candidates at Chebyshev nodes and a check
+                                              # one exact, the others interpolated in the
+                                              # scanned element (see "batch" below)
 
     [grid]                                    # deviations from the prior: [min, max, step]
     a_m = [-200, 200, 20]
@@ -66,6 +69,10 @@ Measured on the recipe's answer (docs/benchmarks.md, "The candidates' batch", fu
 model in truth and fit, one bootstrap pass of the paper's grid): the estimates move by
 <= 0.011 sigma over 1 day and <= 0.039 sigma over 2 days, growing ~4x per doubling of the
 span, so exact stays the default; variational is fine for spans up to ~2 days.
+``"interpolated"`` (:mod:`xnav.sepo.candidates`) propagates with the full force model only
+the Chebyshev nodes of each scan's range and one check candidate (8 propagations instead
+of 21), interpolates the others in the scanned element, and falls back to the exact batch
+for any scan whose check candidate errs by more than 1 m (measured in docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -104,7 +111,7 @@ class NavigationConfig:
     elements: np.ndarray | None = None  # SI (m, rad)
     force_model: dict = field(default_factory=dict)
     step_s: float = 60.0
-    batch: str = "exact"  # candidates' propagation: "exact" | "variational" (module doc)
+    batch: str = "exact"  # candidates' propagation: exact | variational | interpolated (module doc)
     grid: Grid = field(default_factory=Grid.paper)
     statistic: Statistic = field(default_factory=Statistic)
     bootstrap: int = 10
@@ -264,8 +271,9 @@ def config_from_tables(data: dict, source: str, base: Path = Path(".")) -> Navig
     cfg.force_model = force_model_from_table(data.get("force_model", {}), f"{source} [force_model]")
     prop = data.get("propagation", {})
     cfg.step_s = _number(prop.get("step_s", 60.0), f"{source} [propagation] step_s")
-    from xnav.orbit.batch import METHODS
+    from xnav.orbit.batch import METHODS as _PROPAGATOR_METHODS
 
+    METHODS = (*_PROPAGATOR_METHODS, "interpolated")
     cfg.batch = prop.get("batch", "exact")
     if not (isinstance(cfg.batch, str) and cfg.batch in METHODS):
         raise XnavError(f"{source} [propagation] batch = {cfg.batch!r}: expected one of "

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from xnav.errors import XnavError
+from xnav.sepo.candidates import BatchStats, interpolated_states
 from xnav.sepo.config import NavigationConfig, check_files
 from xnav.sepo.engine import DelayGeometry, SignificanceEngine
 from xnav.sepo.scan import InstrumentInput, navigate
@@ -77,6 +78,8 @@ class Prepared:
     #: (instrument, n_bins) -> counts folded with ``reference`` (kept by the streaming
     #: compression, so that the report's prior profile costs no pass over the photons)
     reference_profiles: dict = field(default_factory=dict)
+    #: ``[propagation] batch = "interpolated"``: how its scans went (xnav.sepo.candidates)
+    batch_stats: BatchStats = field(default_factory=BatchStats)
 
     def n_events(self, k: int) -> int:
         """Events (inside the GTIs) of instrument ``k``."""
@@ -118,28 +121,38 @@ class Prepared:
         states = np.concatenate([r, v], axis=1)
         method = getattr(self.cfg, "batch", "exact") if states.shape[0] > 1 else "exact"
         extra = {}
-        if method != "exact":
+        if method == "variational":
             if centre is None:
                 ref = states.mean(axis=0)
             else:
                 rc, vc = elements_to_state_many(np.atleast_2d(np.asarray(centre, np.float64)))
                 ref = np.concatenate([rc[0], vc[0]])
             extra = {"method": method, "reference": ref}
-        parts = []
+        elif method == "interpolated":
+            # the density ratio along the first candidate's path, as the exact batch takes it
+            extra = {"reference": states[0]}
         lo = self.t_start - PROPAGATION_MARGIN_S
         hi = self.t_stop + PROPAGATION_MARGIN_S
-        if lo < self.t0:
-            parts.append(propagate_batch(states, self.mjdref, self.t0, lo, step=self.cfg.step_s,
-                                         force=self.force, **extra))
-        if hi > self.t0:
-            parts.append(propagate_batch(states, self.mjdref, self.t0, hi, step=self.cfg.step_s,
-                                         force=self.force, **extra))
-        out = []
-        for k in range(els.shape[0]):
-            t = np.concatenate([p.t for p in parts])
-            y = np.concatenate([p.y[k] for p in parts])
-            out.append(Trajectory(self.mjdref, t, y[:, :3], y[:, 3:], source=f"candidate {k}"))
-        return out
+
+        def propagate(e):
+            rr, vv = elements_to_state_many(np.atleast_2d(e))
+            st = np.concatenate([rr, vv], axis=1)
+            parts = []
+            if lo < self.t0:
+                parts.append(propagate_batch(st, self.mjdref, self.t0, lo, step=self.cfg.step_s,
+                                             force=self.force, **extra))
+            if hi > self.t0:
+                parts.append(propagate_batch(st, self.mjdref, self.t0, hi, step=self.cfg.step_s,
+                                             force=self.force, **extra))
+            return (np.concatenate([p.t for p in parts]),
+                    np.concatenate([p.y for p in parts], axis=1))
+
+        if method == "interpolated":
+            t, y = interpolated_states(els, propagate, self.batch_stats)
+        else:
+            t, y = propagate(els)
+        return [Trajectory(self.mjdref, t, y[k, :, :3], y[k, :, 3:], source=f"candidate {k}")
+                for k in range(els.shape[0])]
 
     # ------------------------------------------------------------------ timing
     def correct(self, trajectory, t):

@@ -601,13 +601,21 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
     if converged:
         msg = (f"converged after {len(passes)} pass(es): every optimum within 0.1 sigma "
                "of the centre")
-    elif final is None:
-        msg = f"NOT converged after {len(passes)} passes and no bootstrap pass was reached"
     else:
-        msg = (f"NOT converged after {len(passes)} passes (last bootstrap pass: optima at "
-               f"{np.round(final.moves, 2).tolist()} sigma from the centre)")
-    if final is None:
-        final = PassResult(centre.copy(), scan_all(centre, bootstrap), np.full(6, np.nan))
+        # the answer and its errors where the passes stopped: a bootstrap pass at the last
+        # centre (a bootstrap pass from an earlier centre would report the estimate of a
+        # pass the later ones have already moved away from)
+        moved = final is None or not np.array_equal(final.centre, centre)
+        reached = "no bootstrap pass was reached" if final is None else None
+        if moved:
+            final = PassResult(centre.copy(), scan_all(centre, bootstrap), np.full(6, np.nan))
+            comb = final.scans["combined"]
+            sig = np.array([r.sigma for r in comb])
+            final.moves = np.abs(np.array([r.optimum if r.fit.ok else np.nan
+                                           for r in comb])) / sig
+        msg = (f"NOT converged after {len(passes)} passes" + (f" ({reached})" if reached else "")
+               + f": the bootstrap pass at the last centre has its optima at "
+               f"{np.round(final.moves, 2).tolist()} sigma from it")
     return _outcome(prior, centre, passes, final, converged, msg, info)
 
 
