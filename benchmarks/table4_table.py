@@ -374,6 +374,20 @@ def gauss_seidel_stats(gs: list[dict], row: str, truth_recipe: dict | None = Non
     return out
 
 
+def load_gauss_seidel(folders: str) -> list[dict]:
+    """The summaries of ``table4_gauss_seidel.py`` in one or more folders (comma-separated:
+    processes that ran different rows of the same seeds), merged per seed."""
+    by_seed: dict = {}
+    for folder in str(folders).split(","):
+        for p in sorted(Path(folder).glob("seed_*.json")):
+            s = json.loads(p.read_text())
+            have = by_seed.setdefault(int(s["seed"]), s)
+            if have is not s:
+                for row, rec in s["rows"].items():
+                    have["rows"].setdefault(row, rec)
+    return [by_seed[k] for k in sorted(by_seed)]
+
+
 def gauss_seidel_lines(gs: list[dict], summaries: list[dict]) -> list[str]:
     """Markdown: one summary line per row, then per row its element statistics."""
     lines = ["| row | runs | converged (8 passes) | passes, median (range) | prior offset at t0, "
@@ -440,7 +454,7 @@ def build(folder, gauss_seidel=None) -> str:
             continue
         out += [""] + row_block(summaries, row, folder)
     if gauss_seidel:
-        gs = [json.loads(p.read_text()) for p in sorted(Path(gauss_seidel).glob("seed_*.json"))]
+        gs = load_gauss_seidel(gauss_seidel)
         commits = sorted({str(s.get("commit")) for s in gs})
         out += ["", f"The recipe from an offset prior: {len(gs)} summaries in `{gauss_seidel}` "
                 f"(code snapshot {', '.join(c[:10] for c in commits)}).", ""]
@@ -452,8 +466,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder")
     ap.add_argument("-o", "--output")
-    ap.add_argument("--gauss-seidel", metavar="DIR",
-                    help="also the recipe from an offset prior (table4_gauss_seidel.py's summaries)")
+    ap.add_argument("--gauss-seidel", metavar="DIR[,DIR]",
+                    help="also the recipe from an offset prior (table4_gauss_seidel.py's "
+                         "summaries; several folders are merged per seed)")
     args = ap.parse_args(argv)
     text = build(args.folder, args.gauss_seidel)
     if args.output:

@@ -200,3 +200,19 @@ def test_gauss_seidel_statistics_from_known_runs():
     text = "\n".join(T.gauss_seidel_lines(gs, []))
     assert "| all detectors | 4 (1 failed) | 2 of 3 |" in text
     assert "recipe, Gauss-Seidel (N = 3)" in text
+
+
+def test_gauss_seidel_folders_are_merged_per_seed(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    s1 = _gs_seed(1, [10.0, 0, 0, 0, 0, 0])
+    s1b = _gs_seed(1, [20.0, 0, 0, 0, 0, 0])
+    s1b["rows"] = {"LE": s1b["rows"]["all"]}
+    (a / "seed_00001.json").write_text(json.dumps(s1))
+    (b / "seed_00001.json").write_text(json.dumps(s1b))
+    (b / "seed_00002.json").write_text(json.dumps(_gs_seed(2, [0] * 6)))
+    gs = T.load_gauss_seidel(f"{a},{b}")
+    assert [s["seed"] for s in gs] == [1, 2]
+    assert set(gs[0]["rows"]) == {"all", "LE"}
+    assert T.gauss_seidel_stats(gs, "LE")["elements"]["a"]["mean"] == pytest.approx(20.0)
