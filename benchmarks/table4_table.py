@@ -327,7 +327,7 @@ def gauss_seidel_stats(gs: list[dict], row: str, truth_recipe: dict | None = Non
     paired change of the position error."""
     from xnav.orbit.elements import Elements, elements_to_state
 
-    dev, sig, perr, verr, pos3, vel3, prior_off, passes, paired = ([] for _ in range(9))
+    dev, sig, perr, verr, pos3, vel3, prior_off, passes, paired, walk = ([] for _ in range(10))
     n_run = n_conv = n_failed = 0
     edges = {el: 0 for el in ELEMENTS}
     for s in gs:
@@ -339,7 +339,12 @@ def gauss_seidel_stats(gs: list[dict], row: str, truth_recipe: dict | None = Non
             n_failed += 1
             continue
         n_conv += bool(rec["converged"])
-        passes.append(int(rec["n_passes"]))
+        walking = [q for q in rec.get("passes") or [] if not q.get("bootstrap")]
+        passes.append(len(walking) if walking else int(rec["n_passes"]))
+        # the centre's position error at t0 at the start of each walking pass, and at the end
+        walk.append([float(np.linalg.norm(elements_to_state(Elements.from_array(
+            np.asarray(q["centre"], float)))[0] - elements_to_state(Elements.from_array(
+                np.asarray(s["elements_truth"], float)))[0])) for q in walking])
         t = np.asarray(s["elements_truth"], float)
         rt, vt = elements_to_state(Elements.from_array(t))
         rp, _ = elements_to_state(Elements.from_array(np.asarray(rec["prior"], float)))
@@ -361,7 +366,7 @@ def gauss_seidel_stats(gs: list[dict], row: str, truth_recipe: dict | None = Non
             paired.append(perr[-1] - truth_recipe[int(s["seed"])])
     dev, sig = np.array(dev, float).reshape(-1, 6), np.array(sig, float).reshape(-1, 6)
     out = {"n_run": n_run, "n_converged": n_conv, "n_failed": n_failed, "n": int(dev.shape[0]),
-           "passes": passes, "elements": {}, "position_error_m": perr,
+           "passes": passes, "walk_position_error_m": walk, "elements": {}, "position_error_m": perr,
            "velocity_error_m_s": verr, "prior_offset_m": prior_off, "paired_change_m": paired,
            "position3_m": float(np.mean(pos3)) if pos3 else math.nan,
            "velocity3_m_s": float(np.mean(vel3)) if vel3 else math.nan}
@@ -390,12 +395,12 @@ def load_gauss_seidel(folders: str) -> list[dict]:
 
 def gauss_seidel_lines(gs: list[dict], summaries: list[dict]) -> list[str]:
     """Markdown: one summary line per row, then per row its element statistics."""
-    lines = ["| row | runs | converged (8 passes) | passes, median (range) | prior offset at t0, "
+    lines = ["| row | runs | converged (8 passes) | Gauss-Seidel passes, median (range) | prior offset at t0, "
              "median (km) | position error at t0, median (range) (km) | quoted position / "
              "velocity 3 sigma, largest axis (km, m/s) | error beyond the quoted 3 sigma "
              "(largest axis) | change of the error from the recipe at the truth, same seed, "
              "median (km) | paper |", "|---" * 10 + "|"]
-    blocks = []
+    blocks, walk_lines = [], []
     for row in ROW_ORDER:
         at_truth = {}
         for s in summaries:
@@ -420,6 +425,12 @@ def gauss_seidel_lines(gs: list[dict], summaries: list[dict]) -> list[str]:
             + f" | {beyond} of {pe.size} | "
             + (f"{np.median(g['paired_change_m']) / 1e3:+.2f}" if g["paired_change_m"] else "-")
             + " | " + ("10 km / 10 m/s (3 sigma)" if row == "all" else "-") + " |")
+        walks = [w for w in g["walk_position_error_m"] if w]
+        if walks:
+            m = min(len(w) for w in walks)
+            med = np.median(np.array([w[:m] for w in walks]), axis=0) / 1e3
+            walk_lines.append(f"| {ROW_LABEL[row]} | {len(walks)} | "
+                              + " | ".join(f"{x:.1f}" for x in med) + " |")
         pdev, p3 = PAPER[row]
         b = ["", "| " + ROW_LABEL[row] + ", from an offset prior | " + " | ".join(
             f"{el} ({DISPLAY[el][0]})" for el in ELEMENTS) + " |", "|---" * 7 + "|"]
@@ -439,7 +450,13 @@ def gauss_seidel_lines(gs: list[dict], summaries: list[dict]) -> list[str]:
         line("optimum on a grid edge or at e = 0",
              [f"{g['elements'][el]['grid_edge']}/{g['n_run']}" for el in ELEMENTS])
         blocks += b
-    return lines + blocks
+    if walk_lines:
+        n = max(line.count("|") for line in walk_lines) - 3
+        walk_lines = (["", "The centre's position error at t0 at the start of each Gauss-Seidel pass "
+                       "(pass 1: the prior), median over the runs (km):", "",
+                       "| row | runs | " + " | ".join(f"pass {k + 1}" for k in range(n)) + " |",
+                       "|---" * (n + 2) + "|"] + walk_lines)
+    return lines + walk_lines + blocks
 
 
 def build(folder, gauss_seidel=None) -> str:
