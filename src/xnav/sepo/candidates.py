@@ -4,9 +4,13 @@ scanned element.
 The recipe scans one element at a time: the 21 candidates of a scan differ from each other
 in one element only, by up to the grid's half-width (a +-200 m, e 0.02, i +-0.5 deg, the
 angles +-1 deg). Each candidate's fixed-step RKF7(8) solution is a smooth function of that
-element (no adaptive step, the same force model and tables for all), so its states on the
-common time grid are interpolated, to far below a millimetre, by a polynomial of low degree
-through a few candidates propagated exactly at the Chebyshev nodes of the scanned range:
+element (no adaptive step, the same force model and tables for all) but for two ragged
+parts of the force model (below), so its states on the common time grid are interpolated by
+a polynomial of low degree through a few candidates propagated exactly at the Chebyshev
+nodes of the scanned range. Over the paper's 5 days with its full force model every
+candidate of the paper's six scans is within 8.5 cm of its exact propagation, but on the e
+scan, within 1.47 m (4 ns of light time; ``benchmarks/bench_candidates.py``,
+docs/benchmarks.md):
 
 * a candidate's offset along the scan is, over 5 days, at most a rotation of ~1-2 deg of
   arc (a: 3/2 n t da/a ~ 0.02 rad at the grid's edge; M, argp, RAAN, i: their own +-1 deg)
@@ -24,7 +28,9 @@ through a few candidates propagated exactly at the Chebyshev nodes of the scanne
 * **checked on every scan**: besides the nodes, the candidate where the nodal polynomial
   (the interpolation error's factor) is largest is propagated exactly too, and when its
   interpolated position differs from the exact one by more than ``tol_m`` anywhere on the
-  span the whole scan is propagated exactly instead (counted in :class:`BatchStats`).
+  span the whole scan is propagated exactly instead (counted in :class:`BatchStats`). The
+  check bounds the polynomial's error, not the ragged part's, which can be larger on
+  another candidate (the e scan above: 0.60 m on the check, 1.47 m at most).
 
 So a scan costs ``n_nodes + 1`` propagations instead of one per candidate (8 instead of
 21 with the default 7 nodes), every candidate keeps the full force model through the nodes
