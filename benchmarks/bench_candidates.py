@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from functools import partial
 
 import numpy as np
 
@@ -46,10 +47,9 @@ def main(argv=None) -> int:
     ra, dec = np.radians(CRAB_RA_DEC_DEG)
     n_crab = np.array([np.cos(dec) * np.cos(ra), np.cos(dec) * np.sin(ra), np.sin(dec)])
 
-    def propagate(e):
+    def propagate(e, ref):
         r, v = elements_to_state_many(np.atleast_2d(e))
         st = np.concatenate([r, v], axis=1)
-        ref = st[0] if not hasattr(propagate, "ref") else propagate.ref
         b = propagate_batch(st, mjdref, t0, t0 - args.hours * 3600.0, force=force, reference=ref)
         return b.t, b.y
 
@@ -63,13 +63,14 @@ def main(argv=None) -> int:
             continue
         _, els = candidates_for(centre, grid, k)
         r0, v0 = elements_to_state_many(els[:1])
-        propagate.ref = np.concatenate([r0[0], v0[0]])  # the first candidate's density path
+        # the density ratio along the first candidate's path, as the recipe's batches take it
+        prop = partial(propagate, ref=np.concatenate([r0[0], v0[0]]))
         tic = time.perf_counter()
-        _, y_exact = propagate(els)
+        _, y_exact = prop(els)
         t_exact = time.perf_counter() - tic
         stats = BatchStats()
         tic = time.perf_counter()
-        _, y_int = interpolated_states(els, propagate, stats, n_nodes=args.nodes)
+        _, y_int = interpolated_states(els, prop, stats, n_nodes=args.nodes)
         t_int = time.perf_counter() - tic
         dr = np.linalg.norm(y_int[:, :, :3] - y_exact[:, :, :3], axis=2)
         dv = np.linalg.norm(y_int[:, :, 3:] - y_exact[:, :, 3:], axis=2)

@@ -86,6 +86,29 @@ def _mean_sd(x: np.ndarray):
     return m, sd, sd / math.sqrt(n) if n > 1 else math.nan
 
 
+def _state_figures(err, cov) -> tuple[float, float, float, float]:
+    """A state error (6) and covariance (6x6) at t0: |position error| (m), |velocity
+    error| (m/s), and the 3-sigma largest principal axes of position and velocity."""
+    err, cov = np.asarray(err, float), np.asarray(cov, float)
+    return (float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:])),
+            3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]))),
+            3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[3:, 3:]))))
+
+
+def _element_stats(dev: np.ndarray, sig: np.ndarray, edges: dict) -> dict:
+    """Per element over the runs (rows of ``dev``, ``sig``: (N, 6), SI): deviation mean,
+    standard error, scatter, mean quoted 3 sigma, runs inside the quoted 3 sigma, and
+    ``edges[element]`` (runs whose optimum sits on a grid edge)."""
+    out = {}
+    for k, el in enumerate(ELEMENTS):
+        m, sd, se = _mean_sd(dev[:, k])
+        out[el] = {"mean": m, "se": se, "scatter": sd,
+                   "quoted3": float(np.mean(3.0 * sig[:, k])) if dev.size else math.nan,
+                   "inside3": int(np.sum(np.abs(dev[:, k]) <= 3.0 * sig[:, k])),
+                   "grid_edge": edges[el]}
+    return out
+
+
 def recipe_stats(summaries: list[dict], row: str) -> dict:
     """Per element over the seeds whose recipe ran (all six fits ok): deviation mean,
     its standard error, scatter, mean quoted 3 sigma, fraction inside the quoted 3 sigma
@@ -107,20 +130,14 @@ def recipe_stats(summaries: list[dict], row: str) -> dict:
         dev.append([e["deviation"] for e in els])
         sig.append([e["sigma"] for e in els])
         if "state_covariance" in rec:
-            err = np.asarray(rec["state_error"], float)
-            cov = np.asarray(rec["state_covariance"], float)
-            pos_err.append(np.linalg.norm(err[:3]))
-            vel_err.append(np.linalg.norm(err[3:]))
-            pos3.append(3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]))))
-            vel3.append(3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[3:, 3:]))))
+            pe, ve, p3, v3 = _state_figures(rec["state_error"], rec["state_covariance"])
+            pos_err.append(pe)
+            vel_err.append(ve)
+            pos3.append(p3)
+            vel3.append(v3)
     dev, sig = np.array(dev, float).reshape(-1, 6), np.array(sig, float).reshape(-1, 6)
-    out = {"n": int(dev.shape[0]), "n_failed": n_fail, "elements": {}}
-    for k, el in enumerate(ELEMENTS):
-        m, sd, se = _mean_sd(dev[:, k])
-        inside = int(np.sum(np.abs(dev[:, k]) <= 3.0 * sig[:, k]))
-        out["elements"][el] = {"mean": m, "se": se, "scatter": sd,
-                               "quoted3": float(np.mean(3.0 * sig[:, k])) if dev.size else math.nan,
-                               "inside3": inside, "grid_edge": edges[el]}
+    out = {"n": int(dev.shape[0]), "n_failed": n_fail,
+           "elements": _element_stats(dev, sig, edges)}
     out["position_error_m"] = pos_err
     out["velocity_error_m_s"] = vel_err
     out["position3_m"] = float(np.mean(pos3)) if pos3 else math.nan
@@ -150,12 +167,11 @@ def joint_stats(summaries: list[dict], row: str) -> dict:
         sig.append(np.sqrt(np.diag(np.asarray(j["element_covariance"], float))[:6]))
         frame.append(float(j["chi2_orbit_frame"]))
         pos.append(float(j["chi2_position"]))
-        se = np.asarray(j["state_error"], float)
-        perr.append(float(np.linalg.norm(se[:3])))
-        verr.append(float(np.linalg.norm(se[3:])))
-        cov = np.asarray(j["state_covariance"], float)
-        pos3.append(3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]))))
-        vel3.append(3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[3:, 3:]))))
+        pe, ve, p3, v3 = _state_figures(j["state_error"], j["state_covariance"])
+        perr.append(pe)
+        verr.append(ve)
+        pos3.append(p3)
+        vel3.append(v3)
         a = (j.get("weak_axis") or {}).get("angle_to_pulsar_deg") or {}
         if a:
             ang.append(float(next(iter(a.values()))))
@@ -341,14 +357,15 @@ def gauss_seidel_stats(gs: list[dict], row: str, truth_recipe: dict | None = Non
         n_conv += bool(rec["converged"])
         walking = [q for q in rec.get("passes") or [] if not q.get("bootstrap")]
         passes.append(len(walking) if walking else int(rec["n_passes"]))
-        # the centre's position error at t0 at the start of each walking pass, and at the end
-        walk.append([float(np.linalg.norm(elements_to_state(Elements.from_array(
-            np.asarray(q["centre"], float)))[0] - elements_to_state(Elements.from_array(
-                np.asarray(s["elements_truth"], float)))[0])) for q in walking])
-        t = np.asarray(s["elements_truth"], float)
-        rt, vt = elements_to_state(Elements.from_array(t))
-        rp, _ = elements_to_state(Elements.from_array(np.asarray(rec["prior"], float)))
-        prior_off.append(float(np.linalg.norm(rp - rt)))
+        rt, _ = elements_to_state(Elements.from_array(np.asarray(s["elements_truth"], float)))
+
+        def off(el):  # the position offset at t0 of elements ``el`` from the truth (m)
+            return float(np.linalg.norm(
+                elements_to_state(Elements.from_array(np.asarray(el, float)))[0] - rt))
+
+        # the centre's position error at t0 at the start of each walking pass
+        walk.append([off(q["centre"]) for q in walking])
+        prior_off.append(off(rec["prior"]))
         for el in rec.get("grid_edges") or {}:
             edges[el] += 1
         d, sg = np.asarray(rec["deviation"], float), np.asarray(rec["sigma"], float)
@@ -356,26 +373,20 @@ def gauss_seidel_stats(gs: list[dict], row: str, truth_recipe: dict | None = Non
             continue
         dev.append(d)
         sig.append(sg)
-        err = np.asarray(rec["state_error"], float)
-        perr.append(float(np.linalg.norm(err[:3])))
-        verr.append(float(np.linalg.norm(err[3:])))
-        cov = np.asarray(rec["state_covariance"], float)
-        pos3.append(3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]))))
-        vel3.append(3.0 * math.sqrt(max(np.linalg.eigvalsh(cov[3:, 3:]))))
+        pe, ve, p3, v3 = _state_figures(rec["state_error"], rec["state_covariance"])
+        perr.append(pe)
+        verr.append(ve)
+        pos3.append(p3)
+        vel3.append(v3)
         if truth_recipe and int(s["seed"]) in truth_recipe:
             paired.append(perr[-1] - truth_recipe[int(s["seed"])])
     dev, sig = np.array(dev, float).reshape(-1, 6), np.array(sig, float).reshape(-1, 6)
     out = {"n_run": n_run, "n_converged": n_conv, "n_failed": n_failed, "n": int(dev.shape[0]),
-           "passes": passes, "walk_position_error_m": walk, "elements": {}, "position_error_m": perr,
+           "passes": passes, "walk_position_error_m": walk,
+           "elements": _element_stats(dev, sig, edges), "position_error_m": perr,
            "velocity_error_m_s": verr, "prior_offset_m": prior_off, "paired_change_m": paired,
            "position3_m": float(np.mean(pos3)) if pos3 else math.nan,
            "velocity3_m_s": float(np.mean(vel3)) if vel3 else math.nan}
-    for k, el in enumerate(ELEMENTS):
-        m, sd, se = _mean_sd(dev[:, k])
-        out["elements"][el] = {
-            "mean": m, "se": se, "scatter": sd,
-            "quoted3": float(np.mean(3.0 * sig[:, k])) if dev.size else math.nan,
-            "inside3": int(np.sum(np.abs(dev[:, k]) <= 3.0 * sig[:, k])), "grid_edge": edges[el]}
     return out
 
 

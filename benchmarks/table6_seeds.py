@@ -33,6 +33,7 @@ import shutil
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +96,25 @@ def scan_a(folder, truth: np.ndarray, half_m: float, step_m: float, bootstrap: i
     return errors_from_scan("a", prep.prior[0], dev, values, boot), inst.n_photons
 
 
+@contextmanager
+def simulated(seed: int, widen: float, args):
+    """One widening's simulated 5-day LE file (the seed's random numbers), in a folder of
+    ``args.work`` removed afterwards: ``(folder, scenario, truth, truth elements, sim_s)``."""
+    from xnav.orbit.elements import Elements
+    from xnav.simulate.scenario import run_scenario, scenario_from_tables
+
+    scn = scenario_from_tables(tables(seed, widen, args.hours), "table6")
+    scn.seed = int(seed)
+    folder = Path(tempfile.mkdtemp(prefix=f"seed_{seed:05d}.w{widen:g}.", dir=args.work))
+    try:
+        t = time.perf_counter()
+        truth = run_scenario(scn, folder, progress=False)
+        sim_s = time.perf_counter() - t
+        yield folder, scn, truth, Elements.from_km_deg(*scn.elements_km_deg).as_array(), sim_s
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def joint_a(folder, scn, truth, truth_el, seed, settings, work) -> dict:
     """The joint estimate's a error and quoted sigma on one simulated file."""
     from table4_seeds import joint_rows
@@ -111,8 +131,6 @@ def add_joint(seed: int, args, settings: dict, rss: PeakRSS) -> None:
     """``--joint-only``: the joint rows added to a seed's existing recipe summary."""
     from xnav.io.atomic import atomic_output
     from xnav.io.jsonable import plain
-    from xnav.orbit.elements import Elements
-    from xnav.simulate.scenario import run_scenario, scenario_from_tables
 
     out = Path(args.out) / f"seed_{seed:05d}.json"
     summ = json.loads(out.read_text())
@@ -122,18 +140,9 @@ def add_joint(seed: int, args, settings: dict, rss: PeakRSS) -> None:
         row = summ["rows"][f"{w:g}"]
         if "joint_a" in row:
             continue
-        scn = scenario_from_tables(tables(seed, w, args.hours), "table6")
-        scn.seed = int(seed)
-        folder = Path(tempfile.mkdtemp(prefix=f"seed_{seed:05d}.w{w:g}.", dir=args.work))
-        try:
-            t = time.perf_counter()
-            truth = run_scenario(scn, folder, progress=False)
-            sim_s = time.perf_counter() - t
-            truth_el = Elements.from_km_deg(*scn.elements_km_deg).as_array()
+        with simulated(seed, w, args) as (folder, scn, truth, truth_el, sim_s):
             row["joint_a"] = joint_a(folder, scn, truth, truth_el, seed, settings, args.work)
             row["joint_simulate_s"] = sim_s
-        finally:
-            shutil.rmtree(folder, ignore_errors=True)
         j = row["joint_a"]
         print(f"seed {seed} widen {w:g} %: joint a err {j['error_m']:.2f} m, sigma "
               f"{j['sigma_m']:.2f} m ({j['message']}); sim {sim_s:.0f} s, fit {j['fit_s']:.0f} s",
@@ -147,24 +156,14 @@ def add_joint(seed: int, args, settings: dict, rss: PeakRSS) -> None:
 
 
 def one_seed(seed: int, args, settings: dict, rss: PeakRSS) -> dict:
-
     from xnav.io.atomic import atomic_output
     from xnav.io.jsonable import plain
-    from xnav.orbit.elements import Elements
-    from xnav.simulate.scenario import run_scenario, scenario_from_tables
 
     t_all = time.perf_counter()
     rss.reset()
     rows = {}
     for w in WIDEN:
-        scn = scenario_from_tables(tables(seed, w, args.hours), "table6")
-        scn.seed = int(seed)
-        folder = Path(tempfile.mkdtemp(prefix=f"seed_{seed:05d}.w{w:g}.", dir=args.work))
-        try:
-            t = time.perf_counter()
-            truth = run_scenario(scn, folder, progress=False)
-            sim_s = time.perf_counter() - t
-            truth_el = Elements.from_km_deg(*scn.elements_km_deg).as_array()
+        with simulated(seed, w, args) as (folder, scn, truth, truth_el, sim_s):
             t = time.perf_counter()
             res, n_ph = scan_a(folder, truth_el, A_HALF_M, A_STEP_M, args.bootstrap, seed)
             scan_s = time.perf_counter() - t
@@ -179,8 +178,6 @@ def one_seed(seed: int, args, settings: dict, rss: PeakRSS) -> dict:
                                 "chi2_max": float(np.max(res.values))}}
             if args.joint:
                 row["joint_a"] = joint_a(folder, scn, truth, truth_el, seed, settings, args.work)
-        finally:
-            shutil.rmtree(folder, ignore_errors=True)
         rows[f"{w:g}"] = row
         ra = row["recipe_a"]
         print(f"seed {seed} widen {w:g} %: a dev {ra['deviation_m']} m, sigma "

@@ -545,13 +545,17 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
             scans[name] = rows
         return scans
 
-    if max_iterations == 0:  # the paper's method exactly: one set of scans at the prior
+    def bootstrap_pass(centre):
+        """A bootstrap pass at ``centre``; its moves: each combined optimum's distance from
+        the centre in its own sigma (nan where the fit failed)."""
         scans = scan_all(centre, bootstrap)
-        final = PassResult(centre.copy(), scans, np.full(6, np.nan))
         comb = scans["combined"]
-        bad = [r.element for r in comb if not r.fit.ok]
-        sig = np.array([r.sigma for r in comb])
-        final.moves = np.abs(np.array([r.optimum for r in comb])) / sig
+        return PassResult(centre.copy(), scans, np.abs(np.array([r.optimum for r in comb]))
+                          / np.array([r.sigma for r in comb]))
+
+    if max_iterations == 0:  # the paper's method exactly: one set of scans at the prior
+        final = bootstrap_pass(centre)
+        bad = [r.element for r in final.scans["combined"] if not r.fit.ok]
         msg = ("single pass at the prior (no iteration)" +
                (f"; the Gaussian fit of {', '.join(bad)} failed" if bad else ""))
         return _outcome(prior, centre, passes, final, False, msg, info)
@@ -585,16 +589,13 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
         moves = np.abs(move) / sigma if sigma is not None else np.full(6, np.inf)
         passes.append(PassResult(start, {"combined": rows}, moves))
         if sigma is None or np.all(moves < 0.1):
-            scans = scan_all(centre, bootstrap)
-            comb = scans["combined"]
-            final = PassResult(centre.copy(), scans, np.full(6, np.nan))
+            final = bootstrap_pass(centre)
+            comb = final.scans["combined"]
             bad = [r.element for r in comb if not r.fit.ok]
             if bad:
                 return _outcome(prior, centre, passes, final, False,
                                 f"bootstrap pass: the Gaussian fit of {', '.join(bad)} failed", info)
             sigma = np.array([r.sigma for r in comb])
-            opt = np.array([r.optimum for r in comb])
-            final.moves = np.abs(opt) / sigma
             if bootstrap >= 2 and np.all(final.moves < 0.1):
                 converged = True
                 break
@@ -608,11 +609,7 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
         moved = final is None or not np.array_equal(final.centre, centre)
         reached = "no bootstrap pass was reached" if final is None else None
         if moved:
-            final = PassResult(centre.copy(), scan_all(centre, bootstrap), np.full(6, np.nan))
-            comb = final.scans["combined"]
-            sig = np.array([r.sigma for r in comb])
-            final.moves = np.abs(np.array([r.optimum if r.fit.ok else np.nan
-                                           for r in comb])) / sig
+            final = bootstrap_pass(centre)
         msg = (f"NOT converged after {len(passes)} passes" + (f" ({reached})" if reached else "")
                + f": the bootstrap pass at the last centre has its optima at "
                f"{np.round(final.moves, 2).tolist()} sigma from it")
