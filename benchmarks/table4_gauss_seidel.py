@@ -5,12 +5,13 @@ Per seed: the same simulated 5-day Insight-HXMT observation as ``table4_seeds.py
 simulator's seed = the seed, so the same photons as that table's recipe at the truth and
 joint estimate), then for each row (all detectors on the three files; LE, ME, HE each on
 its own file) :mod:`xnav.sepo` as a user runs it: the prior below, the paper's Table 3
-grid (e laid out with the default ``clip``), binned chi-square (50 bins), at most
-``--passes`` Gauss-Seidel passes (each element moved to its optimum as soon as it is found),
-``--bootstrap`` Poisson replicates in the bootstrap passes, the paper's full force model
-in every candidate (``--batch interpolated``, the default here: each scan's candidates from
-7 exact propagations at its Chebyshev nodes and one checked, :mod:`xnav.sepo.candidates`;
-``--batch exact`` propagates all 21).
+grid (e laid out with the default ``clip``), binned chi-square (50 bins; ``--statistic
+z2:16`` for the shift-invariant Z^2), at most ``--passes`` Gauss-Seidel passes (each
+element moved to its optimum as soon as it is found), ``--bootstrap`` Poisson replicates
+in the bootstrap passes, the paper's full force model in every candidate (``--batch
+interpolated``, the default here: each scan's candidates from 7 exact propagations at its
+Chebyshev nodes and one checked, :mod:`xnav.sepo.candidates`; ``--batch exact``
+propagates all 21).
 
 **The prior.** Each element is offset from the truth by a draw from N(0, (h/4)^2), h the
 half-width of the paper's grid for that element (a 200 m, e 0.01, i 0.5 deg, RAAN, argp
@@ -24,12 +25,17 @@ Recorded per row: whether the passes converged and the recipe's message, every p
 centre and moves (in units of the recipe's sigma), the estimate's deviation from the truth
 (angles wrapped), the quoted sigma, grid edges, the state error at t0 and the quoted
 state covariance (the six sigmas independent through the Jacobian, as the paper quotes
-them), wall time and the engines' memory. Resumable per row (a row in the summary is not
-run again); ``--stop-at HH:MM`` (UTC) starts no new row after that time.
+them), wall time and the engines' memory; and the recipe's objective along the way (the
+summed statistic at each scan's centre and the scan's largest value, then, by a separate
+evaluation, at the truth, the prior, every pass's centre and the estimate): whether the
+passes climb, and whether where they end scores above the truth. Resumable per row (a
+row in the summary is not run again); ``--stop-at HH:MM`` (UTC) starts no new row after
+that time.
 
     PYTHONPATH=/tmp/t4gs/src nice -n 10 python benchmarks/table4_gauss_seidel.py --seeds 1-10 \\
         --out benchmarks/results/table4_gs --work /tmp/t4gswork --commit HASH \\
-        [--rows all,LE,HE,ME] [--batch interpolated] [--engine-memory-gb 4] [--stop-at 17:50]
+        [--rows all,LE,HE,ME] [--batch interpolated] [--engine-memory-gb 4] [--stop-at 17:50] \\
+        [--statistic chi2 | z2:16]
 
 Tables: ``python benchmarks/table4_table.py benchmarks/results/table4 --gauss-seidel
 benchmarks/results/table4_gs``.
@@ -66,6 +72,17 @@ def prior_elements(truth: np.ndarray, seed: int) -> np.ndarray:
     return prior
 
 
+def statistic_table(spec: str) -> dict:
+    """``--statistic``: ``chi2`` (the paper's binned chi-square, 50 bins) or ``z2:N`` (the
+    shift-invariant Z^2 with N harmonics), as the ``[statistic]`` table."""
+    kind, _, n = spec.partition(":")
+    if kind == "chi2" and not n:
+        return {"kind": "chi2", "n_bins": 50}
+    if kind == "z2" and n.isdigit() and int(n) >= 1:
+        return {"kind": "z2", "n_harmonics": int(n)}
+    raise ValueError(f"--statistic {spec!r}: expected chi2 or z2:N (N harmonics, e.g. z2:16)")
+
+
 def _km_deg(el: np.ndarray) -> dict:
     return dict(zip(KEYS, (el[0] / 1e3, el[1], *np.degrees(el[2:]))))
 
@@ -85,7 +102,7 @@ def gauss_seidel_row(folder: Path, names, truth: np.ndarray, prior: np.ndarray, 
                    "par": str(folder / "pulsar.par")},
         "prior": {"epoch": EPOCH, **_km_deg(prior)},
         "force_model": dict(FORCE),
-        "statistic": {"kind": "chi2", "n_bins": 50},
+        "statistic": statistic_table(args.statistic),
         "propagation": {"batch": args.batch},
         "navigation": {"bootstrap": int(args.bootstrap), "max_iterations": int(args.passes),
                        "seed": int(seed), "engine_memory_gb": float(args.engine_memory_gb)}},
@@ -104,7 +121,8 @@ def gauss_seidel_row(folder: Path, names, truth: np.ndarray, prior: np.ndarray, 
            "passes": [{"centre": np.asarray(p.centre, float).tolist(),
                        "centre_deviation": element_difference(p.centre, truth).tolist(),
                        "moves": np.asarray(p.moves, float).tolist(),
-                       "bootstrap": len(p.scans) > 1}  # a bootstrap pass: per instrument too
+                       "bootstrap": len(p.scans) > 1,  # a bootstrap pass: per instrument too
+                       **_scan_values(p.scans["combined"])}
                       for p in res.passes],
            "engine": {k: {kk: v for kk, v in d.items() if not kk.startswith("_")}
                       for k, d in res.engine_info.items()},
@@ -118,7 +136,43 @@ def gauss_seidel_row(folder: Path, names, truth: np.ndarray, prior: np.ndarray, 
             out["state_covariance"] = (J @ np.diag(sig ** 2) @ J.T).tolist()
     out["wall_s"] = time.perf_counter() - t
     out["cpu_s"] = time.process_time() - cpu
+    t = time.perf_counter()
+    out["objective"] = objective_at(prep, {"truth": truth, "prior": prior,
+                                           "estimate": np.asarray(res.estimate, float),
+                                           **{f"pass_{k + 1}": np.asarray(p.centre, float)
+                                              for k, p in enumerate(res.passes)}})
+    out["objective"]["wall_s"] = time.perf_counter() - t
     return out
+
+
+def _scan_values(rows) -> dict:
+    """The recipe's objective (the instruments' summed chi-square) met by a pass's scans:
+    before each element's scan, at its centre (the grid's zero deviation; None where the
+    grid has no such point, the e grid when clipped at e = 0), and the scan's largest
+    value. A pass that climbs has each scan's centre value at or above the one before."""
+    at_centre, top = [], []
+    for r in rows:
+        x = np.asarray(r.deviations, float)
+        y = np.asarray(r.values, float)
+        zero = np.flatnonzero(np.abs(x) <= 1e-12 * max(float(np.max(np.abs(x))), 1e-300))
+        at_centre.append(float(y[zero[0]]) if zero.size else None)
+        top.append(float(np.nanmax(y)))
+    return {"objective_at_scan_centre": at_centre, "objective_scan_max": top}
+
+
+def objective_at(prep, points: dict) -> dict:
+    """The recipe's objective (chi-square summed over the row's instruments, the engines
+    the run builds, to their 1e-6 relative tolerance) at each of ``points`` (name ->
+    six elements at t0): each orbit propagated exactly with the run's force model, one
+    engine per instrument built so that its chunk bound holds for all of them."""
+    names = list(points)
+    trajs = [prep.family(np.asarray(points[n], float)[None, :])[0] for n in names]
+    total = np.zeros(len(trajs))
+    for inst in prep.instruments():
+        eng = inst.build(trajs)
+        total += np.asarray(eng.evaluate(trajs), float)
+        del eng
+    return {n: float(v) for n, v in zip(names, total)}
 
 
 def one_seed(seed: int, args, rss: PeakRSS, stop) -> bool:
@@ -140,6 +194,7 @@ def one_seed(seed: int, args, rss: PeakRSS, stop) -> bool:
     if summ is None:
         summ = {"seed": int(seed), "commit": args.commit, "scenario": scenario_tables(seed),
                 "bootstrap": args.bootstrap, "max_passes": args.passes,
+                "statistic": statistic_table(args.statistic),
                 "engine_memory_gb": args.engine_memory_gb, "elements_truth": truth.tolist(),
                 "prior": prior.tolist(), "rows": {}, "wall_s": {}}
     work = Path(args.work)
@@ -182,11 +237,18 @@ def main(argv=None) -> int:
                     help="[propagation] batch: how each scan's candidates are propagated")
     ap.add_argument("--engine-memory-gb", type=float, default=4.0,
                     help="[navigation] engine_memory_gb (the three files' engines: 3.4 GB)")
+    ap.add_argument("--statistic", default="chi2",
+                    help="chi2 (the paper's binned chi-square, 50 bins; the default) or z2:N "
+                         "(Z^2 with N harmonics, shift-invariant)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--work", default=tempfile.gettempdir())
     ap.add_argument("--commit", default="unknown")
     ap.add_argument("--stop-at", help="UTC HH:MM after which no new row starts")
     args = ap.parse_args(argv)
+    try:
+        statistic_table(args.statistic)
+    except ValueError as exc:
+        ap.error(str(exc))
     args.rows = [r.strip() for r in args.rows.split(",") if r.strip()]
     bad = [r for r in args.rows if r not in ROWS]
     if bad:

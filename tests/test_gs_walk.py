@@ -1,0 +1,101 @@
+"""The Gauss-Seidel walk's diagnostics (benchmarks/table4_gauss_seidel.py and
+benchmarks/gs_walk_cause.py) on a 44-minute simulated LE observation: the objective they
+report is the recipe's own, by two independent computations."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ELEMENTS = dict(a_km=6922.8781, e=0.00181017, i_deg=42.9715, raan_deg=207.0229,
+                argp_deg=116.9049, M_deg=22.5215)
+
+
+def _module(name):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    return mod
+
+
+GS = _module("table4_gauss_seidel")
+WC = _module("gs_walk_cause")
+
+
+@pytest.fixture(scope="module")
+def walked(tmp_path_factory):
+    """Two Gauss-Seidel passes of the recipe from a prior 50 m / 0.05 deg off."""
+    from xnav.cli.simulate import main
+    from xnav.orbit.elements import Elements
+    from xnav.sepo.config import config_from_tables
+    from xnav.sepo.pipeline import prepare
+
+    out = tmp_path_factory.mktemp("sim")
+    assert main(["-o", str(out), "--instrument", "LE", "--start", "2017-09-05T07:15:00",
+                 "--end", "2017-09-05T07:59:00", "--no-progress", "-q"]) == 0
+    prior = dict(ELEMENTS, a_km=ELEMENTS["a_km"] + 0.05, M_deg=ELEMENTS["M_deg"] + 0.05)
+    cfg = config_from_tables({
+        "inputs": {"events": [str(out / "le_evt.fits")], "par": str(out / "pulsar.par")},
+        "prior": {"epoch": "2017-09-05T07:59:00", **prior},
+        "statistic": {"kind": "chi2", "n_bins": 50},
+        "navigation": {"bootstrap": 2, "max_iterations": 2}}, "test")
+    prep = prepare(cfg, log=None, streaming=True)
+    res = prep.run()
+    truth = Elements.from_km_deg(*(ELEMENTS[k] for k in ("a_km", "e", "i_deg", "raan_deg",
+                                                          "argp_deg", "M_deg"))).as_array()
+    return prep, res, truth
+
+
+def test_statistic_option():
+    assert GS.statistic_table("chi2") == {"kind": "chi2", "n_bins": 50}
+    assert GS.statistic_table("z2:16") == {"kind": "z2", "n_harmonics": 16}
+    for bad in ("z2", "z2:0", "chi2:50", "htest"):
+        with pytest.raises(ValueError, match="expected chi2 or z2:N"):
+            GS.statistic_table(bad)
+
+
+def test_objective_at_the_centres_is_the_scans_own(walked):
+    """objective_at (fresh engines, exact orbits) at each pass's centre = the value the
+    pass's own scans met at their zero deviation (the run's engines)."""
+    prep, res, truth = walked
+    centres = {f"pass_{k + 1}": np.asarray(p.centre, float) for k, p in enumerate(res.passes)}
+    obj = GS.objective_at(prep, {"truth": truth, **centres})
+    for k, p in enumerate(res.passes):
+        met = GS._scan_values(p.scans["combined"])["objective_at_scan_centre"]
+        assert met[1] is None or p.scans["combined"][1].deviations.min() <= 0
+        first = next(v for v in met if v is not None)  # the centre before the pass's first scan
+        assert obj[f"pass_{k + 1}"] == pytest.approx(first, rel=2e-6)
+        assert all(v is None or v <= top for v, top in
+                   zip(met, GS._scan_values(p.scans["combined"])["objective_scan_max"]))
+
+
+def test_photon_level_chi2_is_the_engine_objective(walked):
+    """gs_walk_cause.measure phases every photon with each orbit and folds it: its
+    chi-square is the engine's to the engine's 1e-6 tolerance, the truth's phase
+    difference is zero, and the constant-shift curve passes through 0 at delta = 0."""
+    prep, res, truth = walked
+    pts = {"truth": truth, "estimate": np.asarray(res.estimate, float),
+           "pass_1": np.asarray(res.passes[0].centre, float)}
+    m = WC.measure(prep, pts)
+    obj = GS.objective_at(prep, pts)
+    for name in pts:
+        assert m["orbits"][name]["chi2"] == pytest.approx(obj[name], rel=2e-6)
+    assert m["orbits"]["truth"]["phase_mean_cycles"] == 0.0
+    assert m["orbits"]["truth"]["phase_sd_cycles"] == 0.0
+    cs = m["constant_shift"]
+    i0 = cs["delta_bins"].index(0.0)
+    assert cs["chi2_minus_truth"][i0] == pytest.approx(0.0, abs=1e-6 * m["chi2_truth"])
+    assert cs["best_gain"] >= 0.0 and len(cs["delta_bins"]) == 2 * WC.FINE + 1
+    # the prior's orbit (50 m in a, 0.05 deg in M: ~6 km along track) moves the photons'
+    # phases by a measurable, not a vanishing, amount
+    assert m["orbits"]["pass_1"]["phase_sd_cycles"] > 0.0
+    assert m["n_photons"] == sum(prep.n_events(k) for k in range(len(prep.names)))
