@@ -11,8 +11,10 @@ pulsar's ephemeris, as the recipe's candidates are) to give:
 * the recipe's binned chi-square (50 bins) of the fold: the objective the passes climb
   (the same as the summary's ``objective``, computed here from the photon phases without
   the engine's compression);
-* the phase the orbit adds to each photon against the truth's orbit: mean and standard
-  deviation over the photons, in cycles and in bins.
+* the phase the orbit adds to each photon against the truth's orbit (the nearest
+  difference of the fractional phases: an orbit tens of km off moves a photon by well
+  under half a cycle): mean and standard deviation over the photons, in cycles and in
+  bins.
 
 And at the truth's orbit, the chi-square of the same fold with every phase shifted by one
 constant ``delta`` (a grid of 81 values over +-1 bin): how much chi-square a pure phase
@@ -76,6 +78,7 @@ def measure(prep, points: dict) -> dict:
             for j, p in enumerate(ph):
                 hist[j] += np.bincount(bin_index(p, N_BINS), minlength=N_BINS)
                 d = p - ph[0]
+                d -= np.round(d)  # fractional phases: the difference is the nearest one
                 s1[j] += d.sum()
                 s2[j] += (d * d).sum()
             fine += np.bincount(bin_index(ph[0], N_BINS * FINE), minlength=N_BINS * FINE)

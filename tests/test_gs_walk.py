@@ -95,7 +95,13 @@ def test_photon_level_chi2_is_the_engine_objective(walked):
     i0 = cs["delta_bins"].index(0.0)
     assert cs["chi2_minus_truth"][i0] == pytest.approx(0.0, abs=1e-6 * m["chi2_truth"])
     assert cs["best_gain"] >= 0.0 and len(cs["delta_bins"]) == 2 * WC.FINE + 1
-    # the prior's orbit (50 m in a, 0.05 deg in M: ~6 km along track) moves the photons'
-    # phases by a measurable, not a vanishing, amount
-    assert m["orbits"]["pass_1"]["phase_sd_cycles"] > 0.0
+    # the prior's orbit (50 m in a, 0.05 deg in M: ~6 km along track, 20 us of light time,
+    # 6e-4 of the Crab's cycle) moves the photons' phases by a measurable amount, and by
+    # no more than its light time (a fractional-phase wrap would read ~0.03 cycle)
+    o = m["orbits"]["pass_1"]
+    assert 0.0 < o["phase_sd_cycles"] < 1e-3 and abs(o["phase_mean_cycles"]) < 1e-3, o
+    # where two passes of the binned chi-square took it on 44 minutes: a nearly constant
+    # phase shift (measured: mean -0.39 bin, sd 0.02 bin), a few tens of km of light time
+    o = m["orbits"]["estimate"]
+    assert o["phase_sd_cycles"] < 1e-3 and abs(o["phase_mean_cycles"]) < 0.02, o
     assert m["n_photons"] == sum(prep.n_events(k) for k in range(len(prep.names)))
