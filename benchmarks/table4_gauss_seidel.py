@@ -35,7 +35,7 @@ that time.
     PYTHONPATH=/tmp/t4gs/src nice -n 10 python benchmarks/table4_gauss_seidel.py --seeds 1-10 \\
         --out benchmarks/results/table4_gs --work /tmp/t4gswork --commit HASH \\
         [--rows all,LE,HE,ME] [--batch interpolated] [--engine-memory-gb 4] [--stop-at 17:50] \\
-        [--statistic chi2 | z2:16]
+        [--statistic chi2 | z2:16] [--pattern]
 
 Tables: ``python benchmarks/table4_table.py benchmarks/results/table4 --gauss-seidel
 benchmarks/results/table4_gs``.
@@ -105,7 +105,8 @@ def gauss_seidel_row(folder: Path, names, truth: np.ndarray, prior: np.ndarray, 
         "statistic": statistic_table(args.statistic),
         "propagation": {"batch": args.batch},
         "navigation": {"bootstrap": int(args.bootstrap), "max_iterations": int(args.passes),
-                       "seed": int(seed), "engine_memory_gb": float(args.engine_memory_gb)}},
+                       "seed": int(seed), "engine_memory_gb": float(args.engine_memory_gb),
+                       "pattern_moves": bool(args.pattern)}},
         "table4_gauss_seidel")
     prep = prepare(cfg, log=None, streaming=True)
     res = prep.run()
@@ -122,7 +123,8 @@ def gauss_seidel_row(folder: Path, names, truth: np.ndarray, prior: np.ndarray, 
                        "centre_deviation": element_difference(p.centre, truth).tolist(),
                        "moves": np.asarray(p.moves, float).tolist(),
                        "bootstrap": len(p.scans) > 1,  # a bootstrap pass: per instrument too
-                       **_scan_values(p.scans["combined"])}
+                       **_scan_values(p.scans["combined"]),
+                       "pattern": p.pattern_dict() if hasattr(p, "pattern_dict") else None}
                       for p in res.passes],
            "engine": {k: {kk: v for kk, v in d.items() if not kk.startswith("_")}
                       for k, d in res.engine_info.items()},
@@ -194,7 +196,7 @@ def one_seed(seed: int, args, rss: PeakRSS, stop) -> bool:
     if summ is None:
         summ = {"seed": int(seed), "commit": args.commit, "scenario": scenario_tables(seed),
                 "bootstrap": args.bootstrap, "max_passes": args.passes,
-                "statistic": statistic_table(args.statistic),
+                "statistic": statistic_table(args.statistic), "pattern_moves": bool(args.pattern),
                 "engine_memory_gb": args.engine_memory_gb, "elements_truth": truth.tolist(),
                 "prior": prior.tolist(), "rows": {}, "wall_s": {}}
     work = Path(args.work)
@@ -240,6 +242,9 @@ def main(argv=None) -> int:
     ap.add_argument("--statistic", default="chi2",
                     help="chi2 (the paper's binned chi-square, 50 bins; the default) or z2:N "
                          "(Z^2 with N harmonics, shift-invariant)")
+    ap.add_argument("--pattern", action="store_true",
+                    help="[navigation] pattern_moves = true: a scan along each pass's move "
+                         "(not the paper's; xnav.sepo.scan)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--work", default=tempfile.gettempdir())
     ap.add_argument("--commit", default="unknown")

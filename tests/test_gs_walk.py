@@ -32,27 +32,37 @@ WC = _module("gs_walk_cause")
 
 
 @pytest.fixture(scope="module")
-def walked(tmp_path_factory):
-    """Two Gauss-Seidel passes of the recipe from a prior 50 m / 0.05 deg off."""
+def simulated(tmp_path_factory):
     from xnav.cli.simulate import main
-    from xnav.orbit.elements import Elements
-    from xnav.sepo.config import config_from_tables
-    from xnav.sepo.pipeline import prepare
 
     out = tmp_path_factory.mktemp("sim")
     assert main(["-o", str(out), "--instrument", "LE", "--start", "2017-09-05T07:15:00",
                  "--end", "2017-09-05T07:59:00", "--no-progress", "-q"]) == 0
+    return out
+
+
+def _walk(out, statistic, **navigation):
+    from xnav.orbit.elements import Elements
+    from xnav.sepo.config import config_from_tables
+    from xnav.sepo.pipeline import prepare
+
     prior = dict(ELEMENTS, a_km=ELEMENTS["a_km"] + 0.05, M_deg=ELEMENTS["M_deg"] + 0.05)
     cfg = config_from_tables({
         "inputs": {"events": [str(out / "le_evt.fits")], "par": str(out / "pulsar.par")},
-        "prior": {"epoch": "2017-09-05T07:59:00", **prior},
-        "statistic": {"kind": "chi2", "n_bins": 50},
-        "navigation": {"bootstrap": 2, "max_iterations": 2}}, "test")
+        "prior": {"epoch": "2017-09-05T07:59:00", **prior}, "statistic": statistic,
+        "propagation": {"batch": "interpolated"},
+        "navigation": {"bootstrap": 2, "max_iterations": 2, **navigation}}, "test")
     prep = prepare(cfg, log=None, streaming=True)
     res = prep.run()
     truth = Elements.from_km_deg(*(ELEMENTS[k] for k in ("a_km", "e", "i_deg", "raan_deg",
                                                           "argp_deg", "M_deg"))).as_array()
     return prep, res, truth
+
+
+@pytest.fixture(scope="module")
+def walked(simulated):
+    """Two Gauss-Seidel passes of the recipe from a prior 50 m / 0.05 deg off."""
+    return _walk(simulated, {"kind": "chi2", "n_bins": 50})
 
 
 def test_statistic_option():
@@ -105,3 +115,27 @@ def test_photon_level_chi2_is_the_engine_objective(walked):
     o = m["orbits"]["estimate"]
     assert o["phase_sd_cycles"] < 1e-3 and abs(o["phase_mean_cycles"]) < 0.02, o
     assert m["n_photons"] == sum(prep.n_events(k) for k in range(len(prep.names)))
+
+
+def test_pattern_moves_scan_the_pass_line(simulated):
+    """[navigation] pattern_moves: after each pass a scan along its move, with the pass's
+    start (t = -1) and end (t = 0) on the line; the next pass starts where the line's
+    optimum is, and the record reaches the JSON."""
+    prep, res, _ = _walk(simulated, {"kind": "z2", "n_harmonics": 8}, pattern_moves=True)
+    walking = [p for p in res.passes if p.pattern is not None]
+    assert walking, "no pass made a pattern move"
+    assert prep.batch_stats.not_a_line == 0  # the lines were interpolated, not propagated
+    for k, p in enumerate(res.passes[:-1]):
+        if p.pattern is None:
+            continue
+        d = p.pattern
+        t = np.asarray(d["t"])
+        start = GS._scan_values(p.scans["combined"])["objective_at_scan_centre"][0]
+        assert d["values"][int(np.argmin(np.abs(t + 1.0)))] == pytest.approx(start, rel=2e-6)
+        nxt = np.asarray(res.passes[k + 1].centre)
+        end = np.asarray(p.centre) + np.asarray(d["direction"])  # the six scans' centre
+        np.testing.assert_allclose(nxt, end + d["step"] * np.asarray(d["direction"]),
+                                   rtol=1e-12, atol=1e-15)
+        assert t[0] <= d["step"] <= t[-1]
+        js = p.pattern_dict()
+        assert js["fit"]["centre"] == d["fit"].centre and len(js["values"]) == t.size

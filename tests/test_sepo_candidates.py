@@ -8,8 +8,8 @@ import pytest
 
 from xnav.orbit.elements import Elements, elements_to_state_many
 from xnav.orbit.propagator import ForceModel, propagate_batch
-from xnav.sepo.candidates import (BatchStats, chebyshev_nodes, interpolated_states,
-                                  lagrange_weights, scan_line)
+from xnav.sepo.candidates import (BatchStats, affine_line, chebyshev_nodes,
+                                  interpolated_states, lagrange_weights, scan_line)
 from xnav.sepo.scan import Grid, candidates_for
 from xnav.time import parse_epoch
 
@@ -42,6 +42,34 @@ def test_scan_line_finds_the_scanned_element_and_refuses_others():
     # the mirror-mode e scan writes e < 0 as (|e|, argp + pi, M - pi): not one line
     _, els = candidates_for(centre, Grid(grid.lo, grid.hi, grid.step, e_mode="mirror"), 1)
     assert scan_line(els) is None
+
+
+#: a pass's move of the Gauss-Seidel walk (SI elements): the a, e, argp, M and RAAN steps of
+#: a 5-day LE pass (docs/paper-reproduction.md section 6), and the pattern move's line
+MOVE = np.array([-4.0, -4e-4, 1e-6, 1e-5, 3e-5, -2e-5])
+
+
+def _pattern_line():
+    from xnav.sepo.scan import PATTERN_T
+
+    return PAPER.as_array()[None, :] + PATTERN_T[:, None] * MOVE[None, :]
+
+
+def test_affine_line_finds_a_pattern_line_and_refuses_others():
+    els = _pattern_line()
+    assert scan_line(els) is None  # five elements vary
+    base, direction, u = affine_line(els)
+    span = np.ptp(els, axis=0)
+    off = np.abs(base[None, :] + u[:, None] * direction[None, :] - els)
+    assert np.max(off[:, span > 0] / span[span > 0]) < 1e-11  # to rounding of each range
+    assert np.all(off[:, span == 0] == 0.0)
+    bent = els.copy()
+    bent[7, 4] += 1e-6  # one candidate off the line by 1e-6 rad (7 m along track)
+    assert affine_line(bent) is None
+    # angles across 2 pi stay one line (unwrapped)
+    wrap = els.copy()
+    wrap[:, 5] = np.mod(wrap[:, 5] - PAPER.as_array()[5] + 1e-4, 2 * np.pi)
+    assert affine_line(wrap) is not None
 
 
 def _propagate(force, hours):
@@ -92,3 +120,21 @@ def test_a_failed_check_propagates_the_scan_exactly():
     assert stats.exact_fallback == 1 and stats.interpolated == 0
     assert stats.propagations == 8 + els.shape[0]
     assert stats.failures[0]["element"] == 5 and stats.failures[0]["check_error_m"] > 1e-15
+
+
+def test_interpolated_pattern_line_matches_the_exact_batch():
+    """A pattern move's 21 candidates (five elements moving together) over 3 h with a 20x20
+    field, Sun, Moon and drag: interpolated along the line within 1 cm of exact, 8
+    propagations."""
+    force = ForceModel(gravity_degree=20, sun=True, moon=True, drag=True, srp=False, cd=2.2,
+                       area_m2=12.0, mass_kg=2500.0)
+    els = _pattern_line()
+    propagate = _propagate(force, 3.0)
+    r, v = elements_to_state_many(els[:1])
+    propagate.ref = np.concatenate([r[0], v[0]])
+    stats = BatchStats()
+    t, y = interpolated_states(els, propagate, stats)
+    te, ye = propagate(els)
+    np.testing.assert_array_equal(t, te)
+    assert stats.interpolated == 1 and stats.not_a_line == 0 and stats.propagations == 8
+    assert np.max(np.linalg.norm(y[:, :, :3] - ye[:, :, :3], axis=2)) < 1e-2

@@ -207,6 +207,24 @@ def test_navigation_engine_memory_key(sim, tmp_path):
             config_from_tables({**base, "navigation": {"engine_memory_gb": bad}}, "t.toml")
 
 
+def test_navigation_pattern_moves_key(sim, tmp_path):
+    """[navigation] pattern_moves: false by default (the paper's passes), true read from
+    the file and passed to the passes (each pass then records its pattern move); anything
+    but a boolean is refused naming the file and the key."""
+    base = {"inputs": {"events": ["x"], "par": "p"}}
+    assert config_from_tables(base, "t.toml").pattern_moves is False
+    for bad in (1, "yes", 0.0):
+        with pytest.raises(XnavError, match=r"t\.toml \[navigation\] pattern_moves"):
+            config_from_tables({**base, "navigation": {"pattern_moves": bad}}, "t.toml")
+    prior = {"epoch": '"2017-09-05T07:59:00"', **ELEMENTS}
+    extra = ("[statistic]\nkind = \"z2\"\nn_harmonics = 4\n"
+             "[navigation]\nbootstrap = 2\nmax_iterations = 1\npattern_moves = true\n")
+    cfg = load_config(_toml(tmp_path / "pattern.toml", _inputs(sim), extra, prior=prior))
+    assert cfg.pattern_moves is True and cfg.settings()["pattern_moves"] is True
+    out = prepare(cfg, log=None).run()
+    assert out.passes[0].pattern is not None and len(out.passes[0].pattern["t"]) >= 5
+
+
 def test_interpolated_batch_gives_the_exact_batch_answer(sim, tmp_path):
     """[propagation] batch = "interpolated" on the 44-minute simulation with the paper's
     grid (21 candidates a scan): 8 propagations a scan instead of 21, every check passed,

@@ -96,6 +96,29 @@ def scan_line(els: np.ndarray) -> tuple[int, np.ndarray] | None:
     return k, cols[:, k]
 
 
+def affine_line(els: np.ndarray, rtol: float = 1e-9):
+    """``(base, direction, u)`` when the candidates ``els`` (K, 6) lie on one straight line
+    in the elements (angles unwrapped), ``els[j] = base + u[j] direction`` to ``rtol`` of
+    each element's range (a pattern move's line, :mod:`xnav.sepo.scan`); None otherwise."""
+    els = np.asarray(els, dtype=np.float64)
+    if els.ndim != 2 or els.shape[0] < 3:
+        return None
+    cols = els.copy()
+    for j in _ANGLES:
+        cols[:, j] = np.unwrap(cols[:, j])
+    span = np.ptp(cols, axis=0)
+    if not np.any(span > 0.0):
+        return None
+    scale = np.where(span > 0.0, span, 1.0)
+    z = (cols - cols[0]) / scale
+    far = int(np.argmax(np.sum(z * z, axis=1)))
+    d = z[far]
+    u = z @ d / float(d @ d)
+    if np.max(np.abs(z - u[:, None] * d[None, :])) > rtol:
+        return None
+    return cols[0], d * scale, u
+
+
 def chebyshev_nodes(lo: float, hi: float, n: int) -> np.ndarray:
     """The ``n`` Chebyshev points of the first kind on [lo, hi], ascending."""
     j = np.arange(n)
@@ -123,25 +146,35 @@ def interpolated_states(els: np.ndarray, propagate: Callable, stats: BatchStats,
     """The states (K, N, 6) of the candidates ``els`` (K, 6) on the common time grid.
 
     ``propagate(elements (M, 6)) -> (t (N,), y (M, N, 6))``: exact propagation. When the
-    candidates lie on one element line and are more than ``n_nodes + 1``, only the
-    Chebyshev nodes and the check candidate are propagated (module docstring); otherwise,
-    or when the check fails, all of them. Returns ``(t, y)``."""
+    candidates lie on one element line (or on one straight line in the elements,
+    :func:`affine_line`; ``failures`` then name element -1) and are more than
+    ``n_nodes + 1``, only the Chebyshev nodes and the check candidate are propagated
+    (module docstring); otherwise, or when the check fails, all of them. Returns
+    ``(t, y)``."""
     els = np.asarray(els, dtype=np.float64)
     K = els.shape[0]
     stats.candidates += K
     line = scan_line(els) if K > n_nodes + 1 else None
-    if line is None:
+    tilted = affine_line(els) if K > n_nodes + 1 and line is None else None
+    if line is None and tilted is None:
         if K > n_nodes + 1:
             stats.not_a_line += 1
         stats.propagations += K
         return propagate(els)
-    k, x = line
-    nodes = chebyshev_nodes(float(x.min()), float(x.max()), n_nodes)
+    if line is not None:  # one element varies: the nodes are values of it
+        k, x = line
+        nodes = chebyshev_nodes(float(x.min()), float(x.max()), n_nodes)
+        node_els = np.repeat(els[:1], n_nodes + 1, axis=0)
+        node_els[:n_nodes, k] = nodes
+    else:  # a straight line in the elements (a pattern move): nodes along it
+        base, direction, x = tilted
+        k = -1
+        nodes = chebyshev_nodes(float(x.min()), float(x.max()), n_nodes)
+        node_els = np.empty((n_nodes + 1, 6))
+        node_els[:n_nodes] = base[None, :] + nodes[:, None] * direction[None, :]
     W = lagrange_weights(nodes, x)
     omega = np.abs(np.prod(x[:, None] - nodes[None, :], axis=1))
     check = int(np.argmax(omega))
-    node_els = np.repeat(els[:1], n_nodes + 1, axis=0)
-    node_els[:n_nodes, k] = nodes
     node_els[n_nodes] = els[check]
     t, y_nodes = propagate(node_els)
     stats.propagations += n_nodes + 1

@@ -59,6 +59,9 @@ Layout (every table but ``[inputs]`` optional; units in the key names)::
     engine_memory_gb = 2.0                    # the engines kept between scans (8 bytes
                                               # a photon); those beyond it are rebuilt
                                               # for each scan (xnav.sepo.scan.navigate)
+    pattern_moves = false                     # true: after each pass, a scan along the
+                                              # pass's move (Hooke-Jeeves; not the
+                                              # paper's, see xnav.sepo.scan)
 
 Relative paths are taken from the folder of the TOML file.
 
@@ -97,7 +100,8 @@ _TABLES = {
     "propagation": {"step_s", "batch"},
     "grid": {*GRID_KEYS, "e_mode"},
     "statistic": {"kind", "n_bins", "n_harmonics"},
-    "navigation": {"bootstrap", "max_iterations", "seed", "tolerance", "engine_memory_gb"},
+    "navigation": {"bootstrap", "max_iterations", "seed", "tolerance", "engine_memory_gb",
+                   "pattern_moves"},
 }
 
 
@@ -119,6 +123,7 @@ class NavigationConfig:
     seed: int = 1
     tolerance: float = 1e-6
     engine_memory_gb: float = 2.0  # engines kept between scans (xnav.sepo.scan.navigate)
+    pattern_moves: bool = False  # a pattern move after each pass (xnav.sepo.scan)
 
     def settings(self) -> dict:
         return {
@@ -129,7 +134,7 @@ class NavigationConfig:
             "grid": self.grid.as_dict(), "statistic": self.statistic.as_dict(),
             "bootstrap": self.bootstrap, "max_iterations": self.max_iterations,
             "seed": self.seed, "tolerance": self.tolerance,
-            "engine_memory_gb": self.engine_memory_gb,
+            "engine_memory_gb": self.engine_memory_gb, "pattern_moves": self.pattern_moves,
         }
 
 
@@ -312,6 +317,10 @@ def config_from_tables(data: dict, source: str, base: Path = Path(".")) -> Navig
     cfg.tolerance = _number(nav.get("tolerance", 1e-6), f"{source} [navigation] tolerance")
     cfg.engine_memory_gb = _number(nav.get("engine_memory_gb", 2.0),
                                    f"{source} [navigation] engine_memory_gb")
+    cfg.pattern_moves = nav.get("pattern_moves", False)
+    if not isinstance(cfg.pattern_moves, bool):
+        raise XnavError(f"{source} [navigation] pattern_moves = {cfg.pattern_moves!r}: expected "
+                        "true or false")
     if cfg.bootstrap < 2:
         raise XnavError(f"{source} [navigation] bootstrap = {cfg.bootstrap}: need >= 2 replicates for an error")
     if cfg.max_iterations < 0:

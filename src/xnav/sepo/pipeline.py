@@ -277,7 +277,8 @@ class Prepared:
         return navigate(self.instruments(), self.family, self.prior, self.cfg.grid,
                         bootstrap=self.cfg.bootstrap, max_iterations=self.cfg.max_iterations,
                         seed=self.cfg.seed, tol=self.cfg.tolerance, progress=progress,
-                        engine_memory=self.cfg.engine_memory_gb * 1e9)
+                        engine_memory=self.cfg.engine_memory_gb * 1e9,
+                        pattern=self.cfg.pattern_moves)
 
 
 def _separation_deg(ra1, dec1, ra2, dec2) -> float:

@@ -69,7 +69,8 @@ def build_result(outcome, *, settings: dict, hashes: dict, mjdref: int, t0: floa
         "engine": outcome.engine_info,
         "passes": [{"centre": display(p.centre),
                     "moves_sigma": [None if not np.isfinite(m) else float(m) for m in p.moves],
-                    "scans": {name: [row.as_dict() for row in rows] for name, rows in p.scans.items()}}
+                    "scans": {name: [row.as_dict() for row in rows] for name, rows in p.scans.items()},
+                    "pattern": p.pattern_dict()}
                    for p in outcome.passes],
         "settings": settings, "input_sha256": hashes,
     }

@@ -55,6 +55,18 @@ message names them: an optimum on a grid edge is a bound, not a measurement.
 Iteration: the centre moves to the six optima and the scans are repeated until every
 optimum moves by less than a tenth of its error (``max_iterations`` caps it; the
 result says whether it converged).
+
+Pattern moves (``pattern=True``; not the paper's, off by default): one element at a time
+crawls along a valley where elements trade against each other (argp and M on a
+near-circular orbit, a with them over 5 days): measured on a 5-day LE seed with Z^2_16,
+eight passes each moved the centre the same way by 2-4 km and ended 29.6 km from the
+truth, still climbing (docs/paper-reproduction.md section 6). After each pass's six
+scans, a pattern move (Hooke and Jeeves, J. ACM 8, 212, 1961) scans the line through the
+pass's start and its end, ``centre + t (centre - start)`` for ``t`` in ``PATTERN_T``,
+fits the same Gaussian to the summed statistic along ``t`` and moves the centre to its
+optimum (to the line's end when the optimum lies beyond it); a move that the fitted
+optimum does not support (no fit) goes to the line's best point, and ``t = 0`` (staying)
+is a candidate like the others. It costs one scan a pass.
 """
 
 from __future__ import annotations
@@ -79,6 +91,8 @@ DISPLAY = {"a": ("m", 1.0), "e": ("", 1.0), "i": ("deg", 180 / math.pi),
 FWHM_PER_SIGMA = 2.0 * math.sqrt(2.0 * math.log(2.0))
 E_MODES = ("clip", "mirror", "shift")
 SNR_CAP = 1000.0
+#: the pattern move's line, in units of a pass's move: t = -1 is the pass's start, 0 its end
+PATTERN_T = np.linspace(-1.0, 4.0, 21)
 
 
 @dataclass
@@ -331,6 +345,19 @@ class PassResult:
     centre: np.ndarray
     scans: dict  # instrument name or "combined" -> list of 6 ElementResult
     moves: np.ndarray  # optimum deviation / sigma (combined)
+    #: the pass's pattern move (``navigate(pattern=True)``): the line's ``t`` values, the
+    #: summed statistic along it, the Gaussian fit, the step taken (in units of the
+    #: pass's move) and the move itself (SI elements)
+    pattern: dict | None = None
+
+    def pattern_dict(self) -> dict | None:
+        if self.pattern is None:
+            return None
+        d = self.pattern
+        return {"t": np.asarray(d["t"], float).tolist(),
+                "values": np.asarray(d["values"], float).tolist(),
+                "fit": d["fit"].as_dict(), "step": float(d["step"]),
+                "direction": np.asarray(d["direction"], float).tolist()}
 
 
 @dataclass
@@ -408,7 +435,8 @@ def _generator_at(rng: np.random.Generator, offset: int) -> np.random.Generator:
 def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np.ndarray,
              grid: Grid, *, bootstrap: int = 10, max_iterations: int = 8, seed: int = 1,
              tol: float = 1e-6, progress: Callable | None = None,
-             engine_memory: float = ENGINE_MEMORY_BYTES) -> NavigationOutcome:
+             engine_memory: float = ENGINE_MEMORY_BYTES,
+             pattern: bool = False) -> NavigationOutcome:
     """Run the SEPO scans from ``prior`` (6 elements, SI) until converged.
 
     ``family(elements (K, 6)) -> list[Trajectory]``: candidate orbits over the data span;
@@ -422,6 +450,7 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
     instruments' engines do not fit together, those that do not are built for each use
     and freed after it (the bootstrap pass uses each once: its peak is then the largest
     instrument's engine, not the sum; ``NavigationOutcome.engine_info[name]["resident"]``).
+    ``pattern``: a pattern move after each pass (module docstring).
 
     Each pass scans the six elements in turn and moves the centre to each optimum as
     soon as it is found (Gauss-Seidel: with the elements correlated -- argp and M are
@@ -545,6 +574,43 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
             scans[name] = rows
         return scans
 
+    def summed(trajs):
+        """The statistic summed over the instruments for the candidates ``trajs``."""
+        y = 0.0
+        for inst in instruments:
+            y = y + engine_for(inst, [trajs]).evaluate(trajs)
+            release(inst)
+        if progress:
+            progress(len(trajs))
+        return y
+
+    def pattern_move(start, centre):
+        """The pass's pattern move: the new centre and its record (None: no move to make)."""
+        move = centre - start
+        if not np.all(np.isfinite(move)) or not np.any(move):
+            return centre, None
+        els = centre[None, :] + PATTERN_T[:, None] * move[None, :]
+        keep = (els[:, 1] >= 0.0) & (els[:, 1] < 1.0)
+        if grid.e_mode == "mirror":
+            els, keep = canonical(els), np.ones(els.shape[0], bool)
+        t, els = PATTERN_T[keep], els[keep]
+        if t.size < 5:
+            return centre, None
+        y = summed(family(els, centre))
+        fit = fit_gaussian(t, y)
+        if fit.ok:
+            step = fit.centre
+        elif np.isfinite(fit.centre):  # beyond the line: to its end, rescanned next pass
+            step = float(np.clip(fit.centre, t[0], t[-1]))
+        else:
+            step = float(t[int(np.argmax(y))])
+        new = centre + step * move
+        if grid.e_mode == "mirror":
+            new = canonical(new)
+        new[1] = max(new[1], 0.0)
+        return new, {"t": t, "values": np.asarray(y, float), "fit": fit, "step": step,
+                     "direction": move}
+
     def bootstrap_pass(centre):
         """A bootstrap pass at ``centre``; its moves: each combined optimum's distance from
         the centre in its own sigma (nan where the fit failed)."""
@@ -564,13 +630,7 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
         rows = []
         for k, el in enumerate(ELEMENTS):
             dev, els = candidates_for(centre, grid, k)
-            trajs = family(els, centre)
-            y = 0.0
-            for inst in instruments:
-                y = y + engine_for(inst, [trajs]).evaluate(trajs)
-                release(inst)
-            if progress:
-                progress(len(trajs))
+            y = summed(family(els, centre))
             r = errors_from_scan(el, centre[k], dev, y, None,
                                  _e_bound(grid, centre[1]) if k == 1 else None)
             rows.append(r)
@@ -585,9 +645,12 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
             if grid.e_mode == "mirror":
                 centre[:] = canonical(centre)
             centre[1] = max(centre[1], 0.0)
+        record = None
+        if pattern:
+            centre, record = pattern_move(start, centre)
         move = centre - start
         moves = np.abs(move) / sigma if sigma is not None else np.full(6, np.inf)
-        passes.append(PassResult(start, {"combined": rows}, moves))
+        passes.append(PassResult(start, {"combined": rows}, moves, record))
         if sigma is None or np.all(moves < 0.1):
             final = bootstrap_pass(centre)
             comb = final.scans["combined"]
