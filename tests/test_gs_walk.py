@@ -139,3 +139,16 @@ def test_pattern_moves_scan_the_pass_line(simulated):
         assert t[0] <= d["step"] <= t[-1]
         js = p.pattern_dict()
         assert js["fit"]["centre"] == d["fit"].centre and len(js["values"]) == t.size
+
+
+def test_an_unconverged_run_says_what_to_try(walked, simulated):
+    """Two passes on 44 minutes do not converge; the message then names the binned
+    chi-square's shift preference (chi2) or the crawl (z2) and what to try, and only when
+    the passes ran out (a failed fit says so without it)."""
+    _, res, _ = walked
+    assert not res.converged
+    assert res.message.startswith("NOT converged") and "not shift-invariant" in res.message
+    assert 'kind = "z2"' in res.message and "pattern_moves" in res.message
+    _, z2, _ = _walk(simulated, {"kind": "z2", "n_harmonics": 8})
+    assert not z2.converged and "shift-invariant" not in z2.message
+    assert z2.message.startswith("NOT converged") == ("crawls" in z2.message), z2.message

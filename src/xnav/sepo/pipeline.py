@@ -274,11 +274,28 @@ class Prepared:
     def run(self, progress=None):
         if self.reference is None:
             self.reference = self.family(self.prior[None, :])[0]
-        return navigate(self.instruments(), self.family, self.prior, self.cfg.grid,
-                        bootstrap=self.cfg.bootstrap, max_iterations=self.cfg.max_iterations,
-                        seed=self.cfg.seed, tol=self.cfg.tolerance, progress=progress,
-                        engine_memory=self.cfg.engine_memory_gb * 1e9,
-                        pattern=self.cfg.pattern_moves)
+        out = navigate(self.instruments(), self.family, self.prior, self.cfg.grid,
+                       bootstrap=self.cfg.bootstrap, max_iterations=self.cfg.max_iterations,
+                       seed=self.cfg.seed, tol=self.cfg.tolerance, progress=progress,
+                       engine_memory=self.cfg.engine_memory_gb * 1e9,
+                       pattern=self.cfg.pattern_moves)
+        if out.message.startswith("NOT converged"):  # the passes ran out (not a failed fit)
+            out.message += NOT_CONVERGED_HINT[self.cfg.statistic.kind == "chi2"]
+        return out
+
+
+#: what an unconverged run of the passes says next (measured on 5-day seeds,
+#: docs/paper-reproduction.md section 6): [True] with the binned chi-square, [False] else
+NOT_CONVERGED_HINT = {
+    True: ("; note: the binned chi-square is not shift-invariant, and from a prior off the "
+           "truth its passes can climb towards a constant phase shift of the photons (a peak "
+           "moved into a bin) instead of the orbit: [statistic] kind = \"z2\" has no such "
+           "maximum; [navigation] pattern_moves = true speeds the passes along correlated "
+           "elements; the joint estimate (xnav navigate --joint) fits all six at once"),
+    False: ("; note: one element at a time crawls along correlated elements (argp and M, a): "
+            "more max_iterations, [navigation] pattern_moves = true, or the joint estimate "
+            "(xnav navigate --joint), which fits all six at once"),
+}
 
 
 def _separation_deg(ra1, dec1, ra2, dec2) -> float:
