@@ -59,14 +59,17 @@ result says whether it converged).
 Pattern moves (``pattern=True``; not the paper's, off by default): one element at a time
 crawls along a valley where elements trade against each other (argp and M on a
 near-circular orbit, a with them over 5 days): measured on a 5-day LE seed with Z^2_16,
-eight passes each moved the centre the same way by 2-4 km and ended 29.6 km from the
-truth, still climbing (docs/paper-reproduction.md section 6). After each pass's six
+eight passes each moved the centre the same way by 2-4 km and ended 28.8 km from the
+truth, still climbing; with pattern moves the same run ended 20.4 km off, its objective
+82 below the truth's instead of 335: faster, still not converged in 8 passes
+(docs/paper-reproduction.md section 6). After each pass's six
 scans, a pattern move (Hooke and Jeeves, J. ACM 8, 212, 1961) scans the line through the
 pass's start and its end, ``centre + t (centre - start)`` for ``t`` in ``PATTERN_T``,
 fits the same Gaussian to the summed statistic along ``t`` and moves the centre to its
 optimum (to the line's end when the optimum lies beyond it); a move that the fitted
 optimum does not support (no fit) goes to the line's best point, and ``t = 0`` (staying)
-is a candidate like the others. It costs one scan a pass.
+is a candidate like the others. It costs one scan a pass. A pass that moved an angle by
+more than pi / 2 (a mirrored e through 0 rewrites argp and M by pi) makes no pattern move.
 """
 
 from __future__ import annotations
@@ -587,7 +590,8 @@ def navigate(instruments: Sequence[InstrumentInput], family: Callable, prior: np
     def pattern_move(start, centre):
         """The pass's pattern move: the new centre and its record (None: no move to make)."""
         move = centre - start
-        if not np.all(np.isfinite(move)) or not np.any(move):
+        if (not np.all(np.isfinite(move)) or not np.any(move)
+                or np.any(np.abs(move[2:]) > 0.5 * math.pi)):
             return centre, None
         els = centre[None, :] + PATTERN_T[:, None] * move[None, :]
         keep = (els[:, 1] >= 0.0) & (els[:, 1] < 1.0)
