@@ -148,7 +148,7 @@ def gauss_seidel_row(folder: Path, names, truth: np.ndarray, prior: np.ndarray, 
 
 
 def _scan_values(rows) -> dict:
-    """The recipe's objective (the instruments' summed chi-square) met by a pass's scans:
+    """The recipe's objective (the instruments' summed statistic) met by a pass's scans:
     before each element's scan, at its centre (the grid's zero deviation; None where the
     grid has no such point, the e grid when clipped at e = 0), and the scan's largest
     value. A pass that climbs has each scan's centre value at or above the one before."""
@@ -163,10 +163,10 @@ def _scan_values(rows) -> dict:
 
 
 def objective_at(prep, points: dict) -> dict:
-    """The recipe's objective (chi-square summed over the row's instruments, the engines
-    the run builds, to their 1e-6 relative tolerance) at each of ``points`` (name ->
-    six elements at t0): each orbit propagated exactly with the run's force model, one
-    engine per instrument built so that its chunk bound holds for all of them."""
+    """The recipe's objective (the statistic summed over the row's instruments, by the
+    engines the run builds, to their 1e-6 relative tolerance) at each of ``points``
+    (name -> six elements at t0): each orbit propagated exactly with the run's force
+    model, one engine per instrument built so that its chunk bound holds for all of them."""
     names = list(points)
     trajs = [prep.family(np.asarray(points[n], float)[None, :])[0] for n in names]
     total = np.zeros(len(trajs))
@@ -186,6 +186,12 @@ def one_seed(seed: int, args, rss: PeakRSS, stop) -> bool:
 
     out = Path(args.out) / f"seed_{seed:05d}.json"
     summ = json.loads(out.read_text()) if out.exists() else None
+    if summ is not None:  # resuming: the same statistic and pass rule, or another folder
+        had = (summ.get("statistic", statistic_table("chi2")), bool(summ.get("pattern_moves")))
+        if had != (statistic_table(args.statistic), bool(args.pattern)):
+            raise SystemExit(f"{out}: made with statistic {had[0]} and pattern moves "
+                             f"{had[1]}; this run asks {statistic_table(args.statistic)} and "
+                             f"{bool(args.pattern)}: use another --out folder")
     rows = [r for r in args.rows if summ is None or r not in summ["rows"]]
     if not rows:
         return True
