@@ -61,7 +61,8 @@ crawls along a valley where elements trade against each other (argp and M on a
 near-circular orbit, a with them over 5 days): measured on a 5-day LE seed with Z^2_16,
 eight passes each moved the centre the same way by 2-4 km and ended 28.8 km from the
 truth, still climbing; with pattern moves the same run ended 20.4 km off, its objective
-82 below the truth's instead of 335: faster, still not converged in 8 passes
+82 below the truth's instead of 335 (all detectors: 311 below instead of 1128, 19.0 km
+either way): a faster climb, still not converged in 8 passes
 (docs/paper-reproduction.md section 6). After each pass's six
 scans, a pattern move (Hooke and Jeeves, J. ACM 8, 212, 1961) scans the line through the
 pass's start and its end, ``centre + t (centre - start)`` for ``t`` in ``PATTERN_T``,
