@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from table4_gauss_seidel import _km_deg  # noqa: E402
 from table4_seeds import EPOCH, FORCE, ROWS, scenario_tables  # noqa: E402
 
 N_BINS = 50
@@ -132,8 +133,7 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     try:
         run_scenario(scn, folder, progress=False)
-        km_deg = dict(zip(("a_km", "e", "i_deg", "raan_deg", "argp_deg", "M_deg"),
-                          (row["prior"][0] / 1e3, row["prior"][1], *np.degrees(row["prior"][2:]))))
+        km_deg = _km_deg(np.asarray(row["prior"], float))
         cfg = config_from_tables({
             "inputs": {"events": [str(folder / f"{n.lower()}_evt.fits") for n in ROWS[args.row]],
                        "par": str(folder / "pulsar.par")},
