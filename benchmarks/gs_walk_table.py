@@ -19,12 +19,10 @@ from pathlib import Path
 import numpy as np
 
 
-def _position_error_km(elements, truth) -> float:
+def _position(elements) -> np.ndarray:
     from xnav.orbit.elements import Elements, elements_to_state
 
-    r, _ = elements_to_state(Elements.from_array(np.asarray(elements, float)))
-    rt, _ = elements_to_state(Elements.from_array(np.asarray(truth, float)))
-    return float(np.linalg.norm(r - rt) / 1e3)
+    return elements_to_state(Elements.from_array(np.asarray(elements, float)))[0]
 
 
 def _label(summ: dict) -> str:
@@ -39,19 +37,22 @@ def runs(folders) -> list[dict]:
     for folder in folders:
         for f in sorted(Path(folder).glob("seed_*.json")):
             summ = json.loads(f.read_text())
-            truth = summ["elements_truth"]
+            rt = _position(summ["elements_truth"])  # the truth's position at t0, once
+
+            def km(el, rt=rt):
+                return float(np.linalg.norm(_position(el) - rt) / 1e3)
             for row, rec in summ["rows"].items():
                 if "objective" not in rec:
                     continue
                 obj = rec["objective"]
-                passes = [(_position_error_km(p["centre"], truth),
+                passes = [(km(p["centre"]),
                            obj[f"pass_{k + 1}"] - obj["truth"], p["bootstrap"])
                           for k, p in enumerate(rec["passes"])]
                 out.append({"label": _label(summ), "seed": summ["seed"], "row": row,
                             "passes": passes, "converged": rec["converged"],
-                            "end_km": _position_error_km(rec["estimate"], truth),
+                            "end_km": km(rec["estimate"]),
                             "end_objective": obj["estimate"] - obj["truth"],
-                            "prior_km": _position_error_km(rec["prior"], truth),
+                            "prior_km": km(rec["prior"]),
                             "wall_s": rec.get("wall_s"), "message": rec["message"]})
     return out
 

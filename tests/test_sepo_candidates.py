@@ -83,6 +83,21 @@ def _propagate(force, hours):
     return propagate
 
 
+def _interpolated_and_exact(els):
+    """``els`` over 3 h with a 20x20 field, Sun, Moon and drag: (stats, interpolated states,
+    exact states), the two on the same time grid."""
+    force = ForceModel(gravity_degree=20, sun=True, moon=True, drag=True, srp=False, cd=2.2,
+                       area_m2=12.0, mass_kg=2500.0)
+    propagate = _propagate(force, 3.0)
+    r, v = elements_to_state_many(els[:1])
+    propagate.ref = np.concatenate([r[0], v[0]])
+    stats = BatchStats()
+    t, y = interpolated_states(els, propagate, stats)
+    te, ye = propagate(els)
+    np.testing.assert_array_equal(t, te)
+    return stats, y, ye
+
+
 @pytest.mark.parametrize("k", [0, 1, 5])
 def test_interpolated_candidates_match_the_exact_batch(k):
     """The a, e and M scans of the paper's grid over 3 h with a 20x20 field, Sun, Moon and
@@ -91,16 +106,8 @@ def test_interpolated_candidates_match_the_exact_batch(k):
     (7! 2^6), is ~1e-9 m here; what is left, ~3 mm on the e scan, whose perigee heights
     span +-140 km, is the drag's density, piecewise exponential in height between the
     Harris-Priester table's nodes: not smooth, so not a polynomial.)"""
-    force = ForceModel(gravity_degree=20, sun=True, moon=True, drag=True, srp=False, cd=2.2,
-                       area_m2=12.0, mass_kg=2500.0)
     _, els = candidates_for(PAPER.as_array(), Grid.paper(), k)
-    propagate = _propagate(force, 3.0)
-    r, v = elements_to_state_many(els[:1])
-    propagate.ref = np.concatenate([r[0], v[0]])
-    stats = BatchStats()
-    t, y = interpolated_states(els, propagate, stats)
-    te, ye = propagate(els)
-    np.testing.assert_array_equal(t, te)
+    stats, y, ye = _interpolated_and_exact(els)
     assert stats.interpolated == 1 and stats.exact_fallback == 0
     assert stats.propagations == 8 and stats.candidates == els.shape[0]
     assert np.max(np.linalg.norm(y[:, :, :3] - ye[:, :, :3], axis=2)) < 1e-2
@@ -126,15 +133,6 @@ def test_interpolated_pattern_line_matches_the_exact_batch():
     """A pattern move's 21 candidates (five elements moving together) over 3 h with a 20x20
     field, Sun, Moon and drag: interpolated along the line within 1 cm of exact, 8
     propagations."""
-    force = ForceModel(gravity_degree=20, sun=True, moon=True, drag=True, srp=False, cd=2.2,
-                       area_m2=12.0, mass_kg=2500.0)
-    els = _pattern_line()
-    propagate = _propagate(force, 3.0)
-    r, v = elements_to_state_many(els[:1])
-    propagate.ref = np.concatenate([r[0], v[0]])
-    stats = BatchStats()
-    t, y = interpolated_states(els, propagate, stats)
-    te, ye = propagate(els)
-    np.testing.assert_array_equal(t, te)
+    stats, y, ye = _interpolated_and_exact(_pattern_line())
     assert stats.interpolated == 1 and stats.not_a_line == 0 and stats.propagations == 8
     assert np.max(np.linalg.norm(y[:, :, :3] - ye[:, :, :3], axis=2)) < 1e-2

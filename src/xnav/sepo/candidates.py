@@ -80,15 +80,24 @@ class BatchStats:
                 "failures": list(self.failures[:10])}
 
 
-def scan_line(els: np.ndarray) -> tuple[int, np.ndarray] | None:
-    """``(k, x)`` when the candidates ``els`` (K, 6) differ in element ``k`` only (angles
-    unwrapped), ``x`` their values of it; None otherwise."""
+def _unwrapped(els: np.ndarray, min_rows: int) -> np.ndarray | None:
+    """The candidates ``els`` (K, 6) as float columns with the angles unwrapped; None when
+    they are not a (K, 6) array of at least ``min_rows`` rows."""
     els = np.asarray(els, dtype=np.float64)
-    if els.ndim != 2 or els.shape[0] < 2:
+    if els.ndim != 2 or els.shape[0] < min_rows:
         return None
     cols = els.copy()
     for j in _ANGLES:
         cols[:, j] = np.unwrap(cols[:, j])
+    return cols
+
+
+def scan_line(els: np.ndarray) -> tuple[int, np.ndarray] | None:
+    """``(k, x)`` when the candidates ``els`` (K, 6) differ in element ``k`` only (angles
+    unwrapped), ``x`` their values of it; None otherwise."""
+    cols = _unwrapped(els, 2)
+    if cols is None:
+        return None
     varies = [j for j in range(6) if np.ptp(cols[:, j]) > 0.0]
     if len(varies) != 1:
         return None
@@ -100,12 +109,9 @@ def affine_line(els: np.ndarray, rtol: float = 1e-9):
     """``(base, direction, u)`` when the candidates ``els`` (K, 6) lie on one straight line
     in the elements (angles unwrapped), ``els[j] = base + u[j] direction`` to ``rtol`` of
     each element's range (a pattern move's line, :mod:`xnav.sepo.scan`); None otherwise."""
-    els = np.asarray(els, dtype=np.float64)
-    if els.ndim != 2 or els.shape[0] < 3:
+    cols = _unwrapped(els, 3)
+    if cols is None:
         return None
-    cols = els.copy()
-    for j in _ANGLES:
-        cols[:, j] = np.unwrap(cols[:, j])
     span = np.ptp(cols, axis=0)
     if not np.any(span > 0.0):
         return None
