@@ -10,8 +10,9 @@ only for the bootstrap (``keep_photons=True``); the streaming path visits time-s
 photons in blocks (a chunk cut by a block boundary is carried into the next) and phases
 each block on the fly, so that no per-photon array is held.
 
-The moments are a numba kernel (one pass over the photons, parallel over chunks): no
-library computes per-chunk trigonometric moments with their time weights.
+The moments are a numba kernel (one pass over the photons, parallel over chunks,
+vectorised across photons within a chunk): no library computes per-chunk trigonometric
+moments with their time weights.
 """
 
 from __future__ import annotations
@@ -49,52 +50,119 @@ class PhotonSet:
     direction: np.ndarray | None = None
 
 
-@nb.njit(parallel=True, cache=True)
-def _chunk_moments(phase, dt, w, off, m_max, p_max):
-    nchunk = off.size - 1
-    s = np.zeros((nchunk, p_max + 1, m_max), dtype=np.complex128)
-    for j in nb.prange(nchunk):
-        for i in range(off[j], off[j + 1]):
-            wi = w[i]
-            if wi == 0.0:
-                continue
-            z = np.exp(1j * TWO_PI * phase[i])
-            zm = 1.0 + 0.0j
-            d = dt[i]
-            for m in range(m_max):
-                zm = zm * z
-                v = wi * zm
-                for p in range(p_max + 1):
-                    s[j, p, m] += v
-                    v = v * d
-    return s
+#: Photons per tile of the moment kernel: the tile's six float64 arrays (12 kB) stay in
+#: L1 while the harmonic recursion runs over them.
+MOMENT_TILE = 256
+
+#: Reassociation (so that the tile's sums vectorise) and fused multiply-adds; no
+#: approximate functions, no assumption that values are finite.
+_FAST = {"reassoc", "contract", "nsz"}
 
 
-@nb.njit(parallel=True, cache=True)
-def _chunk_moments_unit(t, phase, tc, off, m_max):
-    """Unit weights, both moment sets in one pass: ``S_pjm`` (p <= 2, m <= m_max) and the
-    p = 0 sums up to ``2 m_max`` (for kappa); ``dt`` formed on the fly from ``t`` and the
-    chunk centres ``tc`` (no per-photon temporary)."""
+@nb.njit(parallel=True, cache=True, fastmath=_FAST)
+def _moments(phase, t, tc, w, off, m_max):
+    """Both moment sets of every chunk in one pass: ``S_pjm = sum_i w_i d_i^p z_i^m``
+    (p <= 2, 1 <= m <= m_max) and the p = 0 sums up to ``2 m_max`` (for kappa), with
+    ``z_i = exp(2 pi i phase_i)`` and ``d_i = t_i - tc_j``; ``w`` of size 0: unit weights.
+
+    Parallel over chunks; within a chunk, tiles of :data:`MOMENT_TILE` photons. Each tile
+    takes ``cos``/``sin`` once per photon and then runs the recursion ``z^m = z^(m-1) z``
+    harmonic by harmonic across the tile, so that the complex products and the six sums
+    are SIMD lanes over photons (the per-photon loop over harmonics they replace ran
+    one photon at a time: 2.5-3x slower, docs/benchmarks.md). The same recursion, so the
+    same rounding per photon; the sums differ from a photon-by-photon order by
+    reassociation only (~1e-14 relative)."""
     nchunk = off.size - 1
+    unit = w.size == 0
     s = np.zeros((nchunk, 3, m_max), dtype=np.complex128)
     e = np.zeros((nchunk, 2 * m_max), dtype=np.complex128)
     for j in nb.prange(nchunk):
         c = tc[j]
-        for i in range(off[j], off[j + 1]):
-            x = phase[i]
-            z = np.exp(1j * TWO_PI * (x - np.floor(x)))
-            d = t[i] - c
-            d2 = d * d
-            zm = 1.0 + 0.0j
+        zr = np.empty(MOMENT_TILE)
+        zi = np.empty(MOMENT_TILE)
+        cr = np.empty(MOMENT_TILE)
+        ci = np.empty(MOMENT_TILE)
+        d1 = np.empty(MOMENT_TILE)
+        d2 = np.empty(MOMENT_TILE)
+        acc = np.zeros((6, m_max))
+        acce = np.zeros((2, m_max))
+        for a0 in range(off[j], off[j + 1], MOMENT_TILE):
+            n = min(MOMENT_TILE, off[j + 1] - a0)
+            s0r = 0.0
+            s0i = 0.0
+            s1r = 0.0
+            s1i = 0.0
+            s2r = 0.0
+            s2i = 0.0
+            for i in range(n):
+                x = phase[a0 + i]
+                x = TWO_PI * (x - np.floor(x))
+                u = math.cos(x)
+                v = math.sin(x)
+                zr[i] = u
+                zi[i] = v
+                if not unit:
+                    u *= w[a0 + i]
+                    v *= w[a0 + i]
+                cr[i] = u
+                ci[i] = v
+                d = t[a0 + i] - c
+                d1[i] = d
+                d2[i] = d * d
+                s0r += u
+                s0i += v
+                s1r += u * d
+                s1i += v * d
+                s2r += u * (d * d)
+                s2i += v * (d * d)
+            acc[0, 0] += s0r
+            acc[1, 0] += s0i
+            acc[2, 0] += s1r
+            acc[3, 0] += s1i
+            acc[4, 0] += s2r
+            acc[5, 0] += s2i
+            for m in range(1, m_max):
+                s0r = 0.0
+                s0i = 0.0
+                s1r = 0.0
+                s1i = 0.0
+                s2r = 0.0
+                s2i = 0.0
+                for i in range(n):
+                    r = cr[i] * zr[i] - ci[i] * zi[i]
+                    q = cr[i] * zi[i] + ci[i] * zr[i]
+                    cr[i] = r
+                    ci[i] = q
+                    s0r += r
+                    s0i += q
+                    s1r += r * d1[i]
+                    s1i += q * d1[i]
+                    s2r += r * d2[i]
+                    s2i += q * d2[i]
+                acc[0, m] += s0r
+                acc[1, m] += s0i
+                acc[2, m] += s1r
+                acc[3, m] += s1i
+                acc[4, m] += s2r
+                acc[5, m] += s2i
             for m in range(m_max):
-                zm = zm * z
-                s[j, 0, m] += zm
-                s[j, 1, m] += zm * d
-                s[j, 2, m] += zm * d2
-                e[j, m] += zm
-            for m in range(m_max, 2 * m_max):
-                zm = zm * z
-                e[j, m] += zm
+                s0r = 0.0
+                s0i = 0.0
+                for i in range(n):
+                    r = cr[i] * zr[i] - ci[i] * zi[i]
+                    q = cr[i] * zi[i] + ci[i] * zr[i]
+                    cr[i] = r
+                    ci[i] = q
+                    s0r += r
+                    s0i += q
+                acce[0, m] += s0r
+                acce[1, m] += s0i
+        for m in range(m_max):
+            s[j, 0, m] = complex(acc[0, m], acc[1, m])
+            s[j, 1, m] = complex(acc[2, m], acc[3, m])
+            s[j, 2, m] = complex(acc[4, m], acc[5, m])
+            e[j, m] = s[j, 0, m]
+            e[j, m_max + m] = complex(acce[0, m], acce[1, m])
     return s, e
 
 
@@ -170,8 +238,7 @@ class CompressedSet:
             raise XnavError(f"{self.name}: compressed without keeping the photons "
                             "(streaming mode); compress with keep_photons=True to bootstrap")
         w = np.ascontiguousarray(np.asarray(w_input_order, float)[self.order])
-        mom = _chunk_moments(self.frac, self.dt, w, self.off, m, 2)
-        ext = _chunk_moments(self.frac, self.dt, w, self.off, 2 * m, 0)[:, 0, :]
+        mom, ext = _moments(self.frac, self.dt, np.zeros(self.off.size - 1), w, self.off, m)
         out = CompressedSet(**self.__dict__)
         out.moments, out.moments0_ext, out.total = mom, ext, float(w.sum())
         out.counts = np.add.reduceat(w, self.off[:-1]) if w.size else w
@@ -180,6 +247,9 @@ class CompressedSet:
 
 #: Fine bins per profile bin in the per-chunk histograms of :func:`compress_blocks`.
 PROFILE_FINE = 16
+
+#: Unit weights for :func:`_moments`.
+_UNIT = np.zeros(0)
 
 #: Photons per block of the streaming compression (about 40 MB per float64 temporary).
 STREAM_BLOCK = 5_000_000
@@ -236,8 +306,7 @@ def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK
     dt = t - np.repeat(tc, np.diff(off))
     w = np.ones(t.size) if weights is None else np.asarray(weights, float)[order]
     m = stat.harmonics
-    mom = _chunk_moments(frac, dt, w, off, m, 2)
-    ext = _chunk_moments(frac, dt, w, off, 2 * m, 0)[:, 0, :]
+    mom, ext = _moments(frac, dt, np.zeros(off.size - 1), w, off, m)
     nodes, fu, tau_ref, f_nodes = _chunk_geometry(ps, tc, h)
     keep = keep_photons           # the photons in chunk order, for the bootstrap
     return CompressedSet(ps.name, ps.group or ps.name, int(ps.mjdref), tc, h, nodes, fu,
@@ -279,7 +348,7 @@ def compress_blocks(ps: PhotonSet, stat: JointStatistic, blocks, chunk_s: float 
         tc = 0.5 * (tmin + tmax)
         h = np.maximum(0.5 * (tmax - tmin), 1e-3)
         ph = np.ascontiguousarray(np.asarray(phase_of(t), float))
-        s, e = _chunk_moments_unit(t, ph, tc, off, m)
+        s, e = _moments(ph, t, tc, _UNIT, off, m)
         hist = None
         if profile is not None:
             frac = ph - np.floor(ph)

@@ -403,24 +403,52 @@ def reference_orbit(obs: Observation, prior_state: np.ndarray, settings: dict):
 
 
 # ------------------------------------------------------------------ one part
+#: Photons per tile of the Chebyshev evaluation.
+_PHASE_TILE = 256
+
+
 @nb.njit(cache=True)
 def _clenshaw_phase(t, start, mid, half, coef, out):
-    """Chebyshev series of the chunk each (sorted) ``t`` falls in: ``out[i]``."""
+    """Chebyshev series of the chunk each (sorted) ``t`` falls in: ``out[i]``.
+
+    The photons of a chunk are taken a tile at a time and the recurrence runs term by
+    term across the tile: the same operations in the same order for every photon (so
+    the same bits as one photon at a time), but the photons are independent SIMD lanes
+    instead of one chain of dependent multiply-adds (4-5x faster, docs/benchmarks.md)."""
     nch = start.size
     m = coef.shape[1]
+    x = np.empty(_PHASE_TILE)
+    b1 = np.empty(_PHASE_TILE)
+    b2 = np.empty(_PHASE_TILE)
     j = 0
-    for i in range(t.size):
-        ti = t[i]
-        while j + 1 < nch and start[j + 1] <= ti:
+    i0 = 0
+    while i0 < t.size:
+        while j + 1 < nch and start[j + 1] <= t[i0]:
             j += 1
-        x = (ti - mid[j]) / half[j]
-        b1 = 0.0
-        b2 = 0.0
+        i1 = i0 + 1
+        if j + 1 < nch:
+            nxt = start[j + 1]
+            while i1 < t.size and i1 - i0 < _PHASE_TILE and t[i1] < nxt:
+                i1 += 1
+        else:
+            i1 = min(t.size, i0 + _PHASE_TILE)
+        n = i1 - i0
+        c_mid = mid[j]
+        c_half = half[j]
+        for i in range(n):
+            x[i] = (t[i0 + i] - c_mid) / c_half
+            b1[i] = 0.0
+            b2[i] = 0.0
         for k in range(m - 1, 0, -1):
-            b0 = 2.0 * x * b1 - b2 + coef[j, k]
-            b2 = b1
-            b1 = b0
-        out[i] = x * b1 - b2 + coef[j, 0]
+            ck = coef[j, k]
+            for i in range(n):
+                b0 = 2.0 * x[i] * b1[i] - b2[i] + ck
+                b2[i] = b1[i]
+                b1[i] = b0
+        c0 = coef[j, 0]
+        for i in range(n):
+            out[i0 + i] = x[i] * b1[i] - b2[i] + c0
+        i0 = i1
 
 
 class ChunkPhase:
