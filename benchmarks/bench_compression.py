@@ -5,13 +5,14 @@ The path every streamed observation takes (POLAR's month, campaigns, `xnav navig
 the angle-dependent pulsed rate), phased with the reference orbit (per-chunk Chebyshev
 series of the barycentric correction and the pulsar model: ``ChunkPhase``) and reduced
 to per-chunk moments (``xnav.joint.compression._moments``). This times each stage on
-POLAR's rates (``benchmarks/polar_month.toml``, ~4000 counts/s) over ``--hours`` about
-the month's epoch, then the whole ``compress_part`` on the same range, and compares the
+POLAR's rates (``benchmarks/polar_month.toml``, ~4000 counts/s) over ``--hours`` at the
+middle of the month's observation (the whole month is built: what scales with the
+observation's length is part of the cost), then the whole ``compress_part`` on the same range, and compares the
 moment kernel with its definition evaluated by numpy (``exp(2 pi i m phi)`` per
 harmonic, ``np.add.reduceat`` per chunk) on the same photons: the ratio and the largest
 difference. One core (NUMBA_NUM_THREADS=1 unless set).
 
-    python benchmarks/bench_compression.py [--hours 2] [--harmonics 16] [--whole-only]
+    python benchmarks/bench_compression.py [--hours 2] [--harmonics 16] [--span-hours H] [--whole-only]
 
 ``--whole-only`` times only ``compress_part`` (an API every version has: run it at an
 older commit for the before/after figure in docs/benchmarks.md).
@@ -66,6 +67,9 @@ def main(argv=None) -> int:
     ap.add_argument("--hours", type=float, default=2.0)
     ap.add_argument("--harmonics", type=int, default=16)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--span-hours", type=float, default=None,
+                    help="shorten the observation itself to this many hours (default: the "
+                         "month, whose per-call costs, e.g. its rate track, are the real ones)")
     ap.add_argument("--whole-only", action="store_true")
     args = ap.parse_args(argv)
 
@@ -74,18 +78,24 @@ def main(argv=None) -> int:
     from xnav.time import format_epoch, parse_epoch
 
     tables = tomllib.loads((HERE / "polar_month.toml").read_text())
-    mjd, sec = parse_epoch(tables["orbit"]["epoch"], "UTC")
-    tables["simulation"]["start"] = format_epoch(mjd, sec - args.hours * 1800.0)
-    tables["simulation"]["end"] = format_epoch(mjd, sec + args.hours * 1800.0)
+    if args.span_hours:
+        mjd, sec = parse_epoch(tables["orbit"]["epoch"], "UTC")
+        tables["simulation"]["start"] = format_epoch(mjd, sec - args.span_hours * 1800.0)
+        tables["simulation"]["end"] = format_epoch(mjd, sec + args.span_hours * 1800.0)
     settings = cp.default_settings()
     settings.update(n_harmonics=args.harmonics, first_span_h=0)
+    tic = time.perf_counter()
     obs = dist.build_observation(tables, "benchmarks/polar_month.toml")
+    build_s = time.perf_counter() - tic
     ref = obs.truth                     # the phasing reference: any nearby orbit costs the same
-    chunks = obs.chunks["POLAR"]
+    allc = obs.chunks["POLAR"]
+    mid = 0.5 * (obs.t0 + obs.t1)
+    chunks = allc[(allc[:, 0] >= mid - args.hours * 1800.0) & (allc[:, 0] < mid + args.hours * 1800.0)]
     lo, hi = float(chunks[0, 0]), float(chunks[-1, 1]) + 1.0
     import numba
 
-    print(f"POLAR, {args.hours:g} h about the month's epoch, {args.harmonics} harmonics, "
+    print(f"POLAR, {args.hours:g} h of a {(obs.t1 - obs.t0) / 86400:.3g}-day observation "
+          f"(built in {build_s:.0f} s), {args.harmonics} harmonics, "
           f"{numba.get_num_threads()} numba thread(s)")
 
     # warm-up (numba compilation and caches) on the first chunk alone

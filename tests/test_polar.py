@@ -287,3 +287,24 @@ def test_campaign_split_parts_runs_a_seed_and_reports_progress(tmp_path):
     assert sum(res["n_events"].values()) > 2.0e7  # 4000 counts/s over the good time of 3.2 h
     assert (out / "summary.json").exists()
 
+
+
+def test_rate_track_at_equals_interpolation_on_the_whole_track():
+    """RateTrack.at interpolates on the samples that bracket its points only (a month's
+    track is 2.7e5 samples): the same values, bit for bit, as on the whole grid, inside,
+    on samples, at and beyond both ends."""
+    from xnav.simulate.response import RateTrack
+
+    rng = np.random.default_rng(11)
+    t = np.linspace(100.0, 10100.0, 1001)
+    rates = rng.uniform(0.0, 5.0, (t.size, 3))
+    track = RateTrack(t, np.zeros(t.size), rates)
+    cases = [np.sort(rng.uniform(2000.0, 2100.0, 500)),        # a 100-s chunk
+             np.sort(rng.uniform(2000.0, 2005.0, 7)),          # inside one interval
+             t[10:20].copy(),                                  # on the samples
+             np.array([t[0], t[-1]]), np.array([50.0, 60.0]), np.array([20000.0]),
+             np.sort(rng.uniform(0.0, 11000.0, 300)), np.zeros(0)]
+    for q in cases:
+        for k in range(3):
+            want = np.interp(q, t, rates[:, k])
+            assert np.array_equal(track.at(q, k), want)

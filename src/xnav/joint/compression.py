@@ -69,13 +69,15 @@ def _moments(phase, t, tc, w, off, m_max):
     takes ``cos``/``sin`` once per photon and then runs the recursion ``z^m = z^(m-1) z``
     harmonic by harmonic across the tile, so that the complex products and the six sums
     are SIMD lanes over photons (the per-photon loop over harmonics they replace ran
-    one photon at a time: 2.5-3x slower, docs/benchmarks.md). The same recursion, so the
-    same rounding per photon; the sums differ from a photon-by-photon order by
-    reassociation only (~1e-14 relative)."""
+    one photon at a time: 2.5-3x slower, docs/benchmarks.md). The same recursion as
+    that loop; fused multiply-adds and the sums' reassociation change the rounding only
+    (~1e-14 of the largest moment, tests/test_compression_kernels.py)."""
     nchunk = off.size - 1
     unit = w.size == 0
     s = np.zeros((nchunk, 3, m_max), dtype=np.complex128)
     e = np.zeros((nchunk, 2 * m_max), dtype=np.complex128)
+    if m_max < 1:
+        return s, e
     for j in nb.prange(nchunk):
         c = tc[j]
         zr = np.empty(MOMENT_TILE)

@@ -269,8 +269,21 @@ class RateTrack:
         rates = np.stack([np.interp(th, grid, table[:, k]) for k in range(table.shape[1])], 1)
         return cls(t, th, rates)
 
+    def __post_init__(self):
+        self._columns = np.ascontiguousarray(np.asarray(self.rates, float).T)   # (K, N)
+
     def at(self, t: np.ndarray, k: int) -> np.ndarray:
-        return np.interp(np.asarray(t, float), self.t, self.rates[:, k])
+        """Sub-band ``k``'s rate at times ``t``: linear between the grid samples, on the
+        samples that bracket ``t`` only, so that a call costs its own points and not the
+        track's length (a month at 10 s is 2.7e5 samples, called once a chunk and band:
+        interpolating on the whole track was POLAR's month's largest cost). The same
+        values as on the whole grid: the same bracketing samples, the same formula."""
+        t = np.asarray(t, float)
+        if t.size == 0:
+            return np.zeros(0)
+        i0 = max(int(np.searchsorted(self.t, t.min(), side="right")) - 1, 0)
+        i1 = min(int(np.searchsorted(self.t, t.max(), side="left")) + 1, self.t.size)
+        return np.interp(t, self.t[i0:i1], self._columns[k, i0:i1])
 
     def max_in(self, a: float, b: float) -> np.ndarray:
         """Per sub-band, the largest rate over [a, b] (the grid samples bracketing it:
