@@ -15,14 +15,17 @@ moment here).
 The reference phase (:class:`xnav.joint.distributed.ChunkPhase`): each photon's
 Chebyshev series of the chunk it falls in, against numpy's ``chebval`` per chunk. The
 kernel runs the recurrence across tiles of photons in the same order of operations as
-one photon at a time, so the tolerance is rounding: 1e-12 cycles for phases of ~10."""
+one photon at a time, so the tolerance is rounding: 1e-12 cycles for phases of ~10.
+
+The chunk offsets (:func:`xnav.joint.compression._chunk_offsets`): the runs of equal
+``floor((t - origin) / chunk_s)``, exactly, photons on cell edges included."""
 
 import numpy as np
 import pytest
 
 from numpy.polynomial import chebyshev as C
 
-from xnav.joint.compression import _UNIT, MOMENT_TILE, _moments
+from xnav.joint.compression import _UNIT, MOMENT_TILE, _chunk_offsets, _moments
 from xnav.joint.distributed import _PHASE_TILE, ChunkPhase
 
 
@@ -99,3 +102,16 @@ def test_chunk_phase_matches_chebval_per_chunk():
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     # a later block starting inside the series (as the streaming blocks do)
     np.testing.assert_allclose(ChunkPhase(chunks, coef)(t[900:]), want[900:], rtol=0, atol=1e-12)
+
+
+def test_chunk_offsets_equal_the_cells_of_every_photon():
+    rng = np.random.default_rng(9)
+    origin, cs = 5.4e8 - 3.3, 10.0
+    t = 5.4e8 + rng.uniform(0.0, 500.0, 20000)
+    edges = origin + cs * np.arange(1, 50)
+    t = np.sort(np.concatenate([t, edges, np.nextafter(edges, 0.0), edges[:5]]))
+    ids = np.floor((t - origin) / cs).astype(np.int64)
+    want = np.concatenate([[0], np.nonzero(np.diff(ids))[0] + 1, [t.size]])
+    assert np.array_equal(_chunk_offsets(t, origin, cs), want)
+    assert np.array_equal(_chunk_offsets(t[:1], origin, cs), [0, 1])
+    assert np.array_equal(_chunk_offsets(np.zeros(0), origin, cs), [0])

@@ -168,6 +168,28 @@ def _moments(phase, t, tc, w, off, m_max):
     return s, e
 
 
+@nb.njit(cache=True)
+def _chunk_offsets(t, origin, chunk_s):
+    """Offsets of the runs of sorted ``t`` with equal ``floor((t - origin) / chunk_s)``:
+    ``[0, ..., t.size]``, one pass and no per-photon temporary (the same floor, so the
+    same cells as computing the cell of every photon first)."""
+    off = np.empty(t.size + 1, np.int64)
+    k = 0
+    off[0] = 0
+    if t.size == 0:
+        return off[:1]
+    last = math.floor((t[0] - origin) / chunk_s)
+    for i in range(1, t.size):
+        c = math.floor((t[i] - origin) / chunk_s)
+        if c != last:
+            k += 1
+            off[k] = i
+            last = c
+    k += 1
+    off[k] = t.size
+    return off[:k + 1].copy()
+
+
 @dataclass
 class CompressedSet:
     """Per-chunk moments of one photon set, with the reference delay at the chunk nodes.
@@ -299,9 +321,7 @@ def compress(ps: PhotonSet, stat: JointStatistic, chunk_s: float = DEFAULT_CHUNK
     frac = (np.asarray(ps.phase, float)[order] if ps.phase is not None
             else np.asarray(phase_of(t), float))
     frac = frac - np.floor(frac)
-    ids = np.floor((t - t[0]) / chunk_s).astype(np.int64)
-    off = np.concatenate([[0], np.nonzero(np.diff(ids))[0] + 1, [t.size]]).astype(np.int64)
-    del ids
+    off = _chunk_offsets(t, float(t[0]), float(chunk_s))
     tmin, tmax = t[off[:-1]], t[off[1:] - 1]
     tc = 0.5 * (tmin + tmax)
     h = np.maximum(0.5 * (tmax - tmin), 1e-3)
@@ -344,8 +364,7 @@ def compress_blocks(ps: PhotonSet, stat: JointStatistic, blocks, chunk_s: float 
     last_t = -np.inf
 
     def reduce(t):
-        ids = np.floor((t - origin) / chunk_s).astype(np.int64)
-        off = np.concatenate([[0], np.nonzero(np.diff(ids))[0] + 1, [t.size]]).astype(np.int64)
+        off = _chunk_offsets(t, origin, float(chunk_s))
         tmin, tmax = t[off[:-1]], t[off[1:] - 1]
         tc = 0.5 * (tmin + tmax)
         h = np.maximum(0.5 * (tmax - tmin), 1e-3)
