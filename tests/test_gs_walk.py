@@ -152,3 +152,22 @@ def test_an_unconverged_run_says_what_to_try(walked, simulated):
     _, z2, _ = _walk(simulated, {"kind": "z2", "n_harmonics": 8})
     assert not z2.converged and "shift-invariant" not in z2.message
     assert z2.message.startswith("NOT converged") == ("crawls" in z2.message), z2.message
+
+
+def test_gauss_seidel_matrix_is_one_pass_of_line_maxima():
+    """benchmarks/gs_quadratic_model.py's G: one pass of exact one-at-a-time maxima of a
+    quadratic (each element in turn, the others held at their latest values) maps the
+    offset d to G d; and the passes' moves obey m_{k+1} = G m_k."""
+    qm = _module("gs_quadratic_model")
+    rng = np.random.default_rng(4)
+    B = rng.normal(size=(6, 6))
+    H = B @ B.T + 0.1 * np.eye(6)
+    d0 = rng.normal(size=6)
+    d = d0.copy()
+    for i in range(6):                  # maximise -d^T H d / 2 over d_i alone
+        d[i] -= (H[i] @ d) / H[i, i]
+    G = qm.gauss_seidel_matrix(H)
+    np.testing.assert_allclose(G @ d0, d, rtol=0, atol=1e-12 * np.abs(d0).max())
+    m1, m2 = G @ d0 - d0, G @ (G @ d0) - G @ d0
+    np.testing.assert_allclose(G @ m1, m2, rtol=0, atol=1e-12 * np.abs(m1).max())
+    assert np.max(np.abs(np.linalg.eigvals(G))) < 1.0      # converges on any SPD H
