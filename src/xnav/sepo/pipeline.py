@@ -292,9 +292,11 @@ NOT_CONVERGED_HINT = {
            "moved into a bin) instead of the orbit: [statistic] kind = \"z2\" has no such "
            "maximum; [navigation] pattern_moves = true speeds the passes along correlated "
            "elements; the joint estimate (xnav navigate --joint) fits all six at once"),
-    False: ("; note: one element at a time crawls along correlated elements (argp and M, a): "
-            "more max_iterations, [navigation] pattern_moves = true, or the joint estimate "
-            "(xnav navigate --joint), which fits all six at once"),
+    False: ("; note: one element at a time crawls along correlated elements (M against "
+            "argp; i with a, RAAN and argp): on the paper's 5-day Crab case a pass shrinks "
+            "the move along i-a-RAAN by only 0.06-0.08 %, so max_iterations would have to be "
+            "~10^3 (benchmarks/gs_quadratic_model.py); [navigation] pattern_moves = true "
+            "helps, the joint estimate (xnav navigate --joint) fits all six at once"),
 }
 
 
