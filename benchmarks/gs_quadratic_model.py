@@ -82,6 +82,10 @@ def main(argv=None) -> int:
               "statistic (Z^2); the binned chi-square prefers a shifted peak (paper-reproduction "
               "section 6)", file=sys.stderr)
         return 2
+    if args.row not in walk.get("rows", {}):
+        print(f"{args.walk}: no row {args.row!r} (rows: {', '.join(walk.get('rows', {}))})",
+              file=sys.stderr)
+        return 2
     row = walk["rows"][args.row]
     truth = np.asarray(walk["elements_truth"], float)
     Jr = position_jacobian(truth)
