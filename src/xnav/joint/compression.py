@@ -90,40 +90,17 @@ def _moments(phase, t, tc, w, off, m_max):
         acce = np.zeros((2, m_max))
         for a0 in range(off[j], off[j + 1], MOMENT_TILE):
             n = min(MOMENT_TILE, off[j + 1] - a0)
-            s0r = 0.0
-            s0i = 0.0
-            s1r = 0.0
-            s1i = 0.0
-            s2r = 0.0
-            s2i = 0.0
             for i in range(n):
                 x = phase[a0 + i]
                 x = TWO_PI * (x - np.floor(x))
-                u = math.cos(x)
-                v = math.sin(x)
-                zr[i] = u
-                zi[i] = v
-                if not unit:
-                    u *= w[a0 + i]
-                    v *= w[a0 + i]
-                cr[i] = u
-                ci[i] = v
+                zr[i] = math.cos(x)
+                zi[i] = math.sin(x)
+                cr[i] = 1.0 if unit else w[a0 + i]     # w z^0: each harmonic rotates first
+                ci[i] = 0.0
                 d = t[a0 + i] - c
                 d1[i] = d
                 d2[i] = d * d
-                s0r += u
-                s0i += v
-                s1r += u * d
-                s1i += v * d
-                s2r += u * (d * d)
-                s2i += v * (d * d)
-            acc[0, 0] += s0r
-            acc[1, 0] += s0i
-            acc[2, 0] += s1r
-            acc[3, 0] += s1i
-            acc[4, 0] += s2r
-            acc[5, 0] += s2i
-            for m in range(1, m_max):
+            for m in range(m_max):
                 s0r = 0.0
                 s0i = 0.0
                 s1r = 0.0
