@@ -414,7 +414,7 @@ def _clenshaw_phase(t, start, mid, half, coef, out):
     The photons of a chunk are taken a tile at a time and the recurrence runs term by
     term across the tile: the same operations in the same order for every photon (so
     the same bits as one photon at a time), but the photons are independent SIMD lanes
-    instead of one chain of dependent multiply-adds (4-5x faster, docs/benchmarks.md)."""
+    instead of one chain of dependent multiply-adds (6x faster, docs/benchmarks.md)."""
     nch = start.size
     m = coef.shape[1]
     x = np.empty(_PHASE_TILE)

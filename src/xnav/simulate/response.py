@@ -269,8 +269,11 @@ class RateTrack:
         rates = np.stack([np.interp(th, grid, table[:, k]) for k in range(table.shape[1])], 1)
         return cls(t, th, rates)
 
-    def __post_init__(self):
-        self._columns = np.ascontiguousarray(np.asarray(self.rates, float).T)   # (K, N)
+    def _bracket(self, a: float, b: float) -> slice:
+        """The grid samples that bracket [a, b] (clipped to the grid)."""
+        i0 = max(int(np.searchsorted(self.t, a, side="right")) - 1, 0)
+        i1 = min(int(np.searchsorted(self.t, b, side="left")) + 1, self.t.size)
+        return slice(i0, i1)
 
     def at(self, t: np.ndarray, k: int) -> np.ndarray:
         """Sub-band ``k``'s rate at times ``t``: linear between the grid samples, on the
@@ -281,16 +284,13 @@ class RateTrack:
         t = np.asarray(t, float)
         if t.size == 0:
             return np.zeros(0)
-        i0 = max(int(np.searchsorted(self.t, t.min(), side="right")) - 1, 0)
-        i1 = min(int(np.searchsorted(self.t, t.max(), side="left")) + 1, self.t.size)
-        return np.interp(t, self.t[i0:i1], self._columns[k, i0:i1])
+        w = self._bracket(t.min(), t.max())
+        return np.interp(t, self.t[w], self.rates[w, k])
 
     def max_in(self, a: float, b: float) -> np.ndarray:
         """Per sub-band, the largest rate over [a, b] (the grid samples bracketing it:
         the piecewise-linear rate peaks at a sample or at an end)."""
-        i0 = max(int(np.searchsorted(self.t, a, side="right")) - 1, 0)
-        i1 = min(int(np.searchsorted(self.t, b, side="left")) + 1, self.t.size)
-        return self.rates[i0:i1].max(axis=0)
+        return self.rates[self._bracket(a, b)].max(axis=0)
 
 
 def simulate_pulsed(rng: np.random.Generator, a: float, b: float, coef: np.ndarray,
