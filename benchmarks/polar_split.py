@@ -6,7 +6,8 @@ the answer's equality.
 HOURS (default 2) of POLAR (4000 counts/s of background, the angle response) about the
 epoch of benchmarks/polar_month.toml, compressed (simulate + phase with a prior orbit +
 moments, Z^2_16) in PARTS (default 4) time ranges on a LocalCluster of 1 worker, then
-of 2; the cluster's start is not timed. Prints the wall times, photons per second and
+of 2 (``xnav.joint.campaign.local_cluster``, as campaigns use); the cluster's start is
+not timed. Prints the wall times, photons per second and
 the largest difference of the merged moments and of the statistic at the prior.
 """
 
@@ -26,11 +27,11 @@ def _warm():
 
 
 def main():
-    from dask.distributed import Client, LocalCluster
+    from dask.distributed import Client
 
     from xnav.joint import distributed as D
     from xnav.joint import estimate as est
-    from xnav.joint.campaign import default_settings
+    from xnav.joint.campaign import default_settings, local_cluster
     from xnav.orbit.elements import state_to_elements
     from xnav.time import format_epoch, parse_epoch
 
@@ -46,10 +47,7 @@ def main():
     ref = D.reference_orbit(obs, prior, s)
     out = {}
     for workers in (1, 2):
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                          dashboard_address=None,
-                          env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}) as cl, \
-                Client(cl) as client:
+        with local_cluster(workers) as cl, Client(cl) as client:
             client.run(_warm)   # workers warm (imports, ephemeris, numba cache)
             tic = time.perf_counter()
             out[workers] = D.compress_observation(obs, 1, ref, s, n_parts=parts, client=client)

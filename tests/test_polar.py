@@ -180,11 +180,18 @@ def test_reference_phase_series_equals_the_barycentric_chain(small_obs):
     assert np.max(np.abs(d)) < 1e-9
 
 
-def test_split_compression_is_the_same_on_one_and_two_workers(small_obs):
-    from dask.distributed import Client, LocalCluster
+def _worker_malloc_env():
+    import os
+
+    return {k: os.environ.get(k) for k in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")}
+
+
+def test_split_compression_is_the_same_on_one_and_two_workers(small_obs, monkeypatch):
+    from dask.distributed import Client
 
     from xnav.joint import distributed as D
     from xnav.joint import estimate as est
+    from xnav.joint.campaign import WORKER_MALLOC_ENV, local_cluster
 
     obs = small_obs
     s = _settings()
@@ -196,9 +203,18 @@ def test_split_compression_is_the_same_on_one_and_two_workers(small_obs):
         assert not np.any((obs.gti["POLAR"][:, 0] < b) & (obs.gti["POLAR"][:, 1] > b))
     one = D.compress_observation(obs, 4, ref, s, n_parts=1)
     said = []
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    # the workers' allocator: glibc's thresholds set (not Dask's 64 kB trim alone), and a
+    # variable the user set in the environment kept
+    for k in WORKER_MALLOC_ENV:
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "262144")
+    with local_cluster(2) as cluster, Client(cluster) as client:
+        envs = client.run(_worker_malloc_env)
         two = D.compress_observation(obs, 4, ref, s, n_parts=3, client=client, log=said.append)
+    assert len(envs) == 2
+    for env in envs.values():
+        assert env == {"MALLOC_MMAP_THRESHOLD_": WORKER_MALLOC_ENV["MALLOC_MMAP_THRESHOLD_"],
+                       "MALLOC_TRIM_THRESHOLD_": "262144"}
     assert two["parts"] == 3 and one["n_events"] == two["n_events"]
     # progress: one line as each part finishes, the last one saying all three are done
     assert len(said) == 3 and all(m.startswith("seed 4: part ") for m in said)

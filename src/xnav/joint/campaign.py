@@ -319,6 +319,37 @@ def _children_ignore_sigint():
         signal.signal(signal.SIGINT, old)
 
 
+#: glibc's allocator settings for the LocalCluster's workers. Dask's nanny sets
+#: ``MALLOC_TRIM_THRESHOLD_=65536`` before it spawns a worker
+#: (``distributed.nanny.pre-spawn-environ``, so that freed memory goes back to the OS at
+#: once); setting it turns glibc's dynamic mmap threshold off, so that every array above
+#: 128 kB (a 100-s simulation chunk's 4e5 photon times are 3.2 MB) is mapped, faulted in
+#: page by page and unmapped again, chunk after chunk. Measured on 24 h of POLAR
+#: (``benchmarks/polar_split.py 24 8``, 2e8 photons, 1 then 2 workers, idle machine, three
+#: runs each): 2.3-2.9e6 -> 2.8e5 minor page faults, system time 8.5-11.8 -> 2.6-3.0 s, CPU
+#: 55-66 -> 51-57 s; the wall times agree within the runs' scatter. A worker keeps up to the trim
+#: threshold of freed heap (128 MB) instead of returning it. Variables set in the
+#: environment win, as Dask's own rule for ``pre-spawn-environ`` has it.
+WORKER_MALLOC_ENV = {"MALLOC_MMAP_THRESHOLD_": str(32 << 20),
+                     "MALLOC_TRIM_THRESHOLD_": str(128 << 20)}
+
+
+def local_cluster(workers: int):
+    """A LocalCluster of ``workers`` single-threaded processes for campaigns and split
+    observations: SIGINT ignored in the workers (:func:`_children_ignore_sigint`), numba and
+    BLAS on one thread each, glibc's allocator as :data:`WORKER_MALLOC_ENV`, no dashboard."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    spawn = dict(dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
+    spawn.update(WORKER_MALLOC_ENV)
+    with _children_ignore_sigint(), \
+            dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
+        return LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                            dashboard_address=None,
+                            env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+
+
 def run_campaign(tables: dict, source: str, seeds, outdir, settings: dict, *,
                  scheduler: str | None = None, workers: int = 2, progress: bool = True,
                  log=None) -> list:
@@ -328,7 +359,7 @@ def run_campaign(tables: dict, source: str, seeds, outdir, settings: dict, *,
     cluster is closed, then the unfinished seeds' work folders and ``.part`` files are
     removed (with a LocalCluster: its workers are gone by then) and the interrupt goes
     on up; the finished seeds' files stay, and the next run resumes after them."""
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
     from xnav.io.atomic import remove_stale_parts
 
@@ -347,10 +378,7 @@ def run_campaign(tables: dict, source: str, seeds, outdir, settings: dict, *,
     if scheduler:
         client = Client(scheduler)
     else:
-        with _children_ignore_sigint():
-            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                                   dashboard_address=None,
-                                   env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+        cluster = local_cluster(workers)
         client = Client(cluster)
     bar = None
     if progress:

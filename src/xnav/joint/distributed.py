@@ -624,16 +624,13 @@ def merge_parts(obs: Observation, results: list) -> tuple[list, dict, dict]:
 
 # ------------------------------------------------------------------ on Dask
 def _client(scheduler, workers):
-    from dask.distributed import Client, LocalCluster
+    from dask.distributed import Client
 
-    from xnav.joint.campaign import _children_ignore_sigint
+    from xnav.joint.campaign import local_cluster
 
     if scheduler:
         return Client(scheduler), None
-    with _children_ignore_sigint():
-        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                               dashboard_address=None,
-                               env={"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"})
+    cluster = local_cluster(workers)
     return Client(cluster), cluster
 
 
