@@ -61,7 +61,7 @@ def test_table_counts_the_seeds_inside_20_km_and_the_coverage(tmp_path, capsys):
     assert "2 of 3 within the paper's 20 km" in out
     assert "largest 25.00 km" in out
     frame = next(line for line in out.splitlines() if line.startswith("| orbit frame"))
-    # chi2(6) quantiles 7.04 / 11.3 / 18.2: 1.0 inside all, 9.0 inside 2 and 3, 30 in none
+    # chi2(6) quantiles 7.04 / 12.85 / 20.06: 1.0 inside all, 9.0 inside 2 and 3, 30 in none
     assert frame == "| orbit frame, 6-d (quoted form) | 33 % | 67 % | 67 % |"
 
 
