@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +18,23 @@ def shared_file(*parts: str) -> Path:
     if not path.exists():
         pytest.skip(f"reference data {path} is absent (it lives in ../shared/data beside the repo)")
     return path
+
+
+def benchmark_module(name: str):
+    """The script ``benchmarks/<name>.py`` loaded as a module (with ``benchmarks/`` on the
+    import path while it loads, for the scripts that import their siblings); a test skips,
+    saying so, where the script is absent."""
+    path = REPO / "benchmarks" / f"{name}.py"
+    if not path.is_file():
+        pytest.skip(f"{path} is absent", allow_module_level=True)
+    sys.path.insert(0, str(path.parent))
+    try:
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(path.parent))
+    return mod
 
 
 @pytest.fixture

@@ -4,31 +4,18 @@ report is the recipe's own, by two independent computations."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import benchmark_module
+
 ELEMENTS = dict(a_km=6922.8781, e=0.00181017, i_deg=42.9715, raan_deg=207.0229,
                 argp_deg=116.9049, M_deg=22.5215)
 
 
-def _module(name):
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return mod
-
-
-GS = _module("table4_gauss_seidel")
-WC = _module("gs_walk_cause")
+GS = benchmark_module("table4_gauss_seidel")
+WC = benchmark_module("gs_walk_cause")
 
 
 @pytest.fixture(scope="module")
@@ -158,7 +145,7 @@ def test_gauss_seidel_matrix_is_one_pass_of_line_maxima():
     """benchmarks/gs_quadratic_model.py's G: one pass of exact one-at-a-time maxima of a
     quadratic (each element in turn, the others held at their latest values) maps the
     offset d to G d; and the passes' moves obey m_{k+1} = G m_k."""
-    qm = _module("gs_quadratic_model")
+    qm = benchmark_module("gs_quadratic_model")
     rng = np.random.default_rng(4)
     B = rng.normal(size=(6, 6))
     H = B @ B.T + 0.1 * np.eye(6)

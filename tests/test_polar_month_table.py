@@ -2,25 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import benchmark_module
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("polar_month_table",
-                                                  ROOT / "benchmarks" / "polar_month_table.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-T = _module()
+T = benchmark_module("polar_month_table")
 
 
 def _seed(seed, err, sig_pos, chi2_frame, success=True):

@@ -2,26 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import benchmark_module
 
 
-def _module():
-    spec = importlib.util.spec_from_file_location("table4_table",
-                                                  ROOT / "benchmarks" / "table4_table.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-T = _module()
+T = benchmark_module("table4_table")
 TRUTH = [6922878.1, 0.00181017, 0.75, 3.61, 2.04, 0.393]
 
 
@@ -123,16 +113,8 @@ def test_table_names_n_per_row(tmp_path):
     assert "6.4" in text  # the paper's 3-sigma a error for all detectors
 
 
-def _table6_module():
-    spec = importlib.util.spec_from_file_location("table6_table",
-                                                  ROOT / "benchmarks" / "table6_table.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_table6_trend_from_per_seed_ratios():
-    T6 = _table6_module()
+    T6 = benchmark_module("table6_table")
     # two seeds, sigma_0 = 10 and 20 m; the 1 % profile +2 % and +4 %: mean +3 %, sd 1.414 %
     rows = []
     for s0, r1 in ((10.0, 0.02), (20.0, 0.04)):

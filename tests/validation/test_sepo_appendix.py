@@ -21,23 +21,15 @@ The full table (four profiles, three widenings, several seeds, 12 h) is
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
+
+from conftest import benchmark_module
 
 pytestmark = pytest.mark.validation
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "sepo_appendix.py"
-
 
 def _appendix():
-    if not SCRIPT.is_file():
-        pytest.skip(f"{SCRIPT} is absent")
-    spec = importlib.util.spec_from_file_location("sepo_appendix", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return benchmark_module("sepo_appendix")
 
 
 def test_narrow_profile_gives_a_sharper_scan_and_a_smaller_a_error():
